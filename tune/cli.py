@@ -1,0 +1,122 @@
+"""The ``robustwalk`` command line.
+
+Each subcommand lives in its own module ``tune/_cmd_<name>.py`` exposing
+``register(subparsers)`` that adds its parser and sets ``func`` (called with the parsed
+arguments, returning an exit code). Benchmarks are ``robustwalk bench NAME`` with
+``tune/_bench_<name>.py`` exposing ``run(args) -> dict`` and ``add_arguments(parser)``.
+
+User errors (bad values, missing files, infeasible requests) print one line to stderr
+and exit with code 2; nothing is written in that case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import logging
+import sys
+from collections.abc import Sequence
+
+#: Subcommands, in the order ``--help`` lists them.
+COMMANDS: tuple[str, ...] = ("plan", "walk", "tune", "report", "scenarios", "bench")
+#: Benchmarks ``robustwalk bench NAME`` knows.
+BENCHES: tuple[str, ...] = ("planner", "sim", "ilqg", "mpc", "tune")
+
+
+class CLIError(Exception):
+    """A user error found by the CLI layer: printed as one line, exit code 2."""
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Every package's exception root: these are the user's to fix, not tracebacks."""
+    errors: list[type[BaseException]] = [CLIError]
+    for module, name in (
+        ("robots", "RobotError"),
+        ("planner", "PlannerError"),
+        ("wbc", "WBCError"),
+        ("sim", "SimError"),
+        ("tune", "TuneError"),
+    ):
+        try:
+            errors.append(getattr(importlib.import_module(module), name))
+        except (ImportError, AttributeError):
+            pass
+    return tuple(errors)
+
+
+def _bench_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="run a benchmark and print its figures")
+    bench_sub = p.add_subparsers(dest="bench", metavar="NAME", required=True)
+    for name in BENCHES:
+        try:
+            module = importlib.import_module(f"tune._bench_{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"tune._bench_{name}":
+                raise
+            continue
+        bp = bench_sub.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0])
+        bp.add_argument("--json", action="store_true", help="print one JSON object")
+        module.add_arguments(bp)
+        bp.set_defaults(func=_run_bench(module))
+
+
+def _run_bench(module):
+    def run(args: argparse.Namespace) -> int:
+        result = module.run(args)
+        if args.json:
+            print(json.dumps(result, default=float))
+        else:
+            width = max(len(k) for k in result)
+            for key, value in result.items():
+                if isinstance(value, float):
+                    value = f"{value:.4g}"
+                print(f"{key:{width}s}  {value}")
+        return 0
+
+    return run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="robustwalk",
+        description="Robust humanoid locomotion: plan, walk, tune the planner weights.",
+    )
+    from robots import __version__
+
+    parser.add_argument("--version", action="version", version=f"robustwalk {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        if name == "bench":
+            _bench_command(sub)
+            continue
+        try:
+            module = importlib.import_module(f"tune._cmd_{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"tune._cmd_{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.WARNING - 10 * min(args.verbose, 2),
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args.func(args) or 0)
+    except _user_errors() as e:
+        print(f"robustwalk {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("robustwalk: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
