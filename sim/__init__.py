@@ -1,1 +1,44 @@
-"""sim package."""
+"""Contact simulators (PyBullet, MuJoCo) behind one `Backend`, and the episode runner.
+
+`make_backend` creates a simulator of any `robots.Robot`; `run_episode` closes the loop
+with a `Controller` under scheduled `Push` es and a ground friction, and returns an
+`Episode` log. `PDController` is the baseline that holds the standing pose.
+"""
+
+from ._backend import MASSLESS_LINK_MASS, Backend, make_backend
+from ._episode import (
+    BLOW_UP_SPEED,
+    FALL_DROP_FRACTION,
+    FEET,
+    STANCE_FRACTION,
+    Controller,
+    Episode,
+    FallReason,
+    default_fall_height,
+    run_episode,
+)
+from ._errors import SimError
+from ._pd import DEFAULT_GAIN_PATTERNS, PDController, PDGains
+from ._types import BackendKind, FootContact, Push
+
+__all__ = [
+    "BLOW_UP_SPEED",
+    "DEFAULT_GAIN_PATTERNS",
+    "FALL_DROP_FRACTION",
+    "FEET",
+    "MASSLESS_LINK_MASS",
+    "STANCE_FRACTION",
+    "Backend",
+    "BackendKind",
+    "Controller",
+    "Episode",
+    "FallReason",
+    "FootContact",
+    "PDController",
+    "PDGains",
+    "Push",
+    "SimError",
+    "default_fall_height",
+    "make_backend",
+    "run_episode",
+]

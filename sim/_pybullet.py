@@ -1,0 +1,217 @@
+"""PyBullet backend (DIRECT by default)."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from robots import Robot, Side
+
+from ._backend import MASSLESS_LINK_MASS, Backend
+from ._errors import SimError
+from ._types import BackendKind, FootContact
+from ._urdf import links_without_inertial
+
+_log = logging.getLogger(__name__)
+
+GRAVITY = 9.81  # [m/s^2]
+
+
+def _quat_to_rot(qx: float, qy: float, qz: float, qw: float) -> np.ndarray:
+    return np.array([
+        [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+        [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+        [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)],
+    ])
+
+
+class PyBulletBackend(Backend):
+    """`Backend` on PyBullet: one physics client per backend, every call passes its id.
+
+    Facts handled here (see STACK.md): inertias from the URDF file; links without
+    ``<inertial>`` would weigh 1 kg, so they get `MASSLESS_LINK_MASS`; PyBullet's base
+    pose and velocity are those of the base *inertial* frame and are converted to the URDF
+    root frame; default velocity motors are disabled before torque control; external
+    forces last one step and are re-applied by `Backend.step`; PyBullet multiplies the
+    two bodies' friction coefficients, so every robot link has friction 1 and the ground
+    has mu; rolling and spinning friction and PyBullet's default link damping are zero.
+    """
+
+    kind = BackendKind.PYBULLET
+
+    def __init__(self, robot: Robot, *, dt: float = 1e-3, gui: bool = False) -> None:
+        super().__init__(robot, dt=dt)
+        import pybullet as p
+
+        self._p = p
+        self._cid = p.connect(p.GUI if gui else p.DIRECT)
+        if self._cid < 0:
+            hint = " (GUI needs a display)" if gui else ""
+            raise SimError(f"could not connect to PyBullet{hint}")
+        try:
+            self._load()
+        except Exception:
+            self.close()
+            raise
+
+    def _load(self) -> None:
+        p, cid, robot = self._p, self._cid, self.robot
+        p.resetSimulation(physicsClientId=cid)
+        p.setGravity(0, 0, -GRAVITY, physicsClientId=cid)
+        p.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=0,
+                                    deterministicOverlappingPairs=1, physicsClientId=cid)
+        shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        self._plane = p.createMultiBody(0, shape, physicsClientId=cid)
+        p.changeDynamics(self._plane, -1, lateralFriction=1.0, spinningFriction=0.0,
+                         rollingFriction=0.0, restitution=0.0, physicsClientId=cid)
+        q0 = robot.q_standing
+        self._body = p.loadURDF(
+            str(robot.urdf_path), basePosition=q0[:3].tolist(), baseOrientation=q0[3:7].tolist(),
+            flags=p.URDF_USE_INERTIA_FROM_FILE, useFixedBase=False, physicsClientId=cid,
+        )
+        body = self._body
+        base_name = p.getBodyInfo(body, physicsClientId=cid)[0].decode()
+        self._links: dict[str, int] = {base_name: -1}
+        joints: dict[str, int] = {}
+        for j in range(p.getNumJoints(body, physicsClientId=cid)):
+            info = p.getJointInfo(body, j, physicsClientId=cid)
+            self._links[info[12].decode()] = j
+            if info[2] != p.JOINT_FIXED:
+                joints[info[1].decode()] = j
+        missing = [n for n in robot.joint_names if n not in joints]
+        if missing or len(joints) != robot.nu:
+            extra = sorted(set(joints) - set(robot.joint_names))
+            raise SimError(f"PyBullet's joints of {robot.urdf_path.name} differ from "
+                           f"Pinocchio's: missing {missing}, extra {extra}")
+        self._joints = [joints[n] for n in robot.joint_names]
+        massless = links_without_inertial(robot.urdf_path)
+        for name, idx in self._links.items():
+            kwargs = {}
+            if name in massless:
+                kwargs = dict(mass=MASSLESS_LINK_MASS, localInertiaDiagonal=[1e-9] * 3)
+            p.changeDynamics(body, idx, lateralFriction=1.0, spinningFriction=0.0,
+                             rollingFriction=0.0, restitution=0.0, linearDamping=0.0,
+                             angularDamping=0.0, jointDamping=0.0, physicsClientId=cid, **kwargs)
+        for j in self._joints:
+            p.changeDynamics(body, j, jointDamping=0.0, physicsClientId=cid)
+        p.setJointMotorControlArray(body, self._joints, p.VELOCITY_CONTROL,
+                                    forces=[0.0] * robot.nu, physicsClientId=cid)
+        info = p.getDynamicsInfo(body, -1, physicsClientId=cid)
+        # Base inertial frame in the root frame: PyBullet's base pose is that frame's.
+        self._com_in_base = np.array(info[3])
+        self._rot_com_in_base = _quat_to_rot(*info[4])
+        self._quat_com_in_base = tuple(info[4])
+        self._feet = {foot.side: self._link_index(foot.parent_link) for foot in robot.feet}
+        self._foot_links = frozenset(self._feet.values())
+        self.set_friction(1.0)
+        self.reset(robot.q_standing)
+
+    def _link_index(self, link: str) -> int:
+        if link not in self._links:
+            raise SimError(f"link {link!r} not in PyBullet's model of {self.robot.name}")
+        return self._links[link]
+
+    # -------------------------------------------------------------- Backend API
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        p, cid, body = self._p, self._cid, self._body
+        pos_c, quat_c = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        lin_c, ang = p.getBaseVelocity(body, physicsClientId=cid)
+        rot_c = _quat_to_rot(*quat_c)
+        rot = rot_c @ self._rot_com_in_base.T
+        com_offset = rot @ self._com_in_base
+        pos = np.asarray(pos_c) - com_offset
+        ang = np.asarray(ang)
+        lin = np.asarray(lin_c) - np.cross(ang, com_offset)
+        states = p.getJointStates(body, self._joints, physicsClientId=cid)
+        nu = self.robot.nu
+        q = np.empty(7 + nu)
+        v = np.empty(6 + nu)
+        q[:3] = pos
+        q[3:7] = _rot_to_quat(rot)
+        v[:3] = rot.T @ lin
+        v[3:6] = rot.T @ ang
+        for i, s in enumerate(states):
+            q[7 + i] = s[0]
+            v[6 + i] = s[1]
+        return q, v
+
+    def contact_wrenches(self) -> dict[Side, FootContact]:
+        pts: dict[int, list] = {idx: [] for idx in self._foot_links}
+        for c in self._p.getContactPoints(self._body, self._plane, physicsClientId=self._cid):
+            if c[3] in pts:
+                force = (c[9] * np.asarray(c[7]) + c[10] * np.asarray(c[11])
+                         + c[12] * np.asarray(c[13]))
+                pts[c[3]].append((c[6], force))
+        out = {}
+        for side, idx in self._feet.items():
+            lst = pts[idx]
+            if lst:
+                out[side] = FootContact.from_points(np.array([x[0] for x in lst]),
+                                                    np.array([x[1] for x in lst]))
+            else:
+                out[side] = FootContact.from_points(np.empty((0, 3)), np.empty((0, 3)))
+        return out
+
+    def non_foot_contact(self) -> bool:
+        for c in self._p.getContactPoints(self._body, self._plane, physicsClientId=self._cid):
+            if c[3] not in self._foot_links and (c[9] > 0.0 or c[8] <= 0.0):
+                return True
+        return False
+
+    def total_mass(self) -> float:
+        return float(sum(self._p.getDynamicsInfo(self._body, i, physicsClientId=self._cid)[0]
+                         for i in self._links.values()))
+
+    # ---------------------------------------------------------------- internals
+    def _reset(self, q: np.ndarray, v: np.ndarray) -> None:
+        p, cid, body = self._p, self._cid, self._body
+        rot = _quat_to_rot(*q[3:7])
+        com_offset = rot @ self._com_in_base
+        rot_c = rot @ self._rot_com_in_base
+        ang = rot @ v[3:6]
+        lin = rot @ v[:3] + np.cross(ang, com_offset)
+        p.resetBasePositionAndOrientation(body, (q[:3] + com_offset).tolist(),
+                                          _rot_to_quat(rot_c).tolist(), physicsClientId=cid)
+        p.resetBaseVelocity(body, lin.tolist(), ang.tolist(), physicsClientId=cid)
+        for i, j in enumerate(self._joints):
+            p.resetJointState(body, j, float(q[7 + i]), float(v[6 + i]), physicsClientId=cid)
+        # Contact points are otherwise those of the last step, before the reset.
+        p.performCollisionDetection(physicsClientId=cid)
+
+    def _step(self, tau: np.ndarray) -> None:
+        p = self._p
+        p.setJointMotorControlArray(self._body, self._joints, p.TORQUE_CONTROL,
+                                    forces=tau.tolist(), physicsClientId=self._cid)
+        p.stepSimulation(physicsClientId=self._cid)
+
+    def _set_friction(self, mu: float) -> None:
+        # PyBullet's combined friction is the product of both bodies' coefficients;
+        # robot links have 1, so the ground's mu is the contact's.
+        self._p.changeDynamics(self._plane, -1, lateralFriction=mu, physicsClientId=self._cid)
+
+    def _link_handle(self, link: str, frame_id: int) -> object:
+        return self._link_index(link)
+
+    def _apply_force(self, handle: object, force: np.ndarray, point: np.ndarray) -> None:
+        self._p.applyExternalForce(self._body, handle, force.tolist(), point.tolist(),
+                                   self._p.WORLD_FRAME, physicsClientId=self._cid)
+
+    def _close(self) -> None:
+        if getattr(self, "_cid", -1) >= 0:
+            try:
+                self._p.disconnect(physicsClientId=self._cid)
+            except self._p.error:
+                pass
+            self._cid = -1
+
+
+def _rot_to_quat(rot: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix, w >= 0."""
+    import pinocchio as pin
+
+    quat = pin.Quaternion(rot).coeffs()  # (x, y, z, w)
+    out = np.array(quat, dtype=float)
+    if out[3] < 0:
+        out = -out
+    return out
