@@ -1,25 +1,69 @@
 """wbc: the whole-body controller's iLQG core (control-limited iLQG on Pinocchio dynamics)."""
 
 from ._boxqp import BoxQPResult, box_qp
+from ._costs import (
+    Activation,
+    CoMPositionResidual,
+    CoMVelocityResidual,
+    ControlResidual,
+    CostModel,
+    CostTerm,
+    FramePositionResidual,
+    FrameVelocityResidual,
+    FrameVerticalResidual,
+    JointVelocityResidual,
+    Kinematics,
+    Need,
+    Quadratic,
+    RelativeOrientationResidual,
+    Residual,
+    SmoothAbs,
+    StateResidual,
+)
 from ._errors import WBCError
+from ._multibody import ContactSet, ContactStage, DynamicsSettings, MultibodyDynamics
+from ._reference import ReferenceProblem, reference_problem
 from ._solver import Problem, Result, SolverSettings, Status, WarmStart, shift, solve
 from ._stage import LQStage, StageData, StageModel
 from ._state import MultibodyState, VectorState
 
 __all__ = [
+    "Activation",
     "BoxQPResult",
+    "CoMPositionResidual",
+    "CoMVelocityResidual",
+    "ContactSet",
+    "ContactStage",
+    "ControlResidual",
+    "CostModel",
+    "CostTerm",
+    "DynamicsSettings",
+    "FramePositionResidual",
+    "FrameVelocityResidual",
+    "FrameVerticalResidual",
+    "JointVelocityResidual",
+    "Kinematics",
     "LQStage",
+    "MultibodyDynamics",
     "MultibodyState",
+    "Need",
     "Problem",
+    "Quadratic",
+    "ReferenceProblem",
+    "RelativeOrientationResidual",
+    "Residual",
     "Result",
+    "SmoothAbs",
     "SolverSettings",
     "StageData",
     "StageModel",
+    "StateResidual",
     "Status",
     "VectorState",
     "WBCError",
     "WarmStart",
     "box_qp",
+    "reference_problem",
     "shift",
     "solve",
 ]

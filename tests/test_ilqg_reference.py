@@ -1,0 +1,44 @@
+"""The G1 reference problem (shared/bench/crocoddyl_reference.py) solved by our iLQG."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import robots
+import wbc
+
+#: Crocoddyl 3.2.1 BoxFDDP's optimal cost on the same problem (measured with the script).
+CROCODDYL_COST = 0.2479
+
+
+@pytest.fixture(scope="module")
+def ref():
+    return wbc.reference_problem(robots.load("g1"))
+
+
+def test_reference_problem_matches_crocoddyl_cost(ref):
+    res = wbc.solve(ref.problem, ref.xs_init, ref.us_init, wbc.SolverSettings(max_iterations=50))
+    assert res.converged, res.status
+    assert abs(res.cost - CROCODDYL_COST) < 0.02 * CROCODDYL_COST
+    assert np.all(res.us >= res.u_lower) and np.all(res.us <= res.u_upper)
+    np.testing.assert_array_equal(res.u_lower[0], -robots.load("g1").effort_limit)
+    assert all(b <= a for a, b in zip(res.costs, res.costs[1:], strict=False))
+    # The CoM moves towards the target (5 cm forward): most of the way at the end.
+    robot = robots.load("g1")
+    com_end = robot.com(res.xs[-1, : robot.nq])
+    com_start = robot.com(res.xs[0, : robot.nq])
+    assert 0.5 * 0.05 < com_end[0] - com_start[0] < 0.05
+
+
+def test_warm_one_iteration_resolve_from_shift(ref):
+    p = ref.problem
+    res = wbc.solve(p, ref.xs_init, ref.us_init, wbc.SolverSettings(max_iterations=50))
+    p.set_x0(res.xs[1])
+    warm = wbc.shift(res)
+    again = wbc.solve(p, warm, settings=wbc.SolverSettings(max_iterations=1))
+    assert again.iterations == 1
+    assert again.cost <= again.costs[0] + 1e-12
+    # The feedback policy at the nominal state gives the nominal torque.
+    np.testing.assert_allclose(again.control(0, again.xs[0]), again.us[0], atol=1e-12)
+    p.set_x0(ref.xs_init[0])

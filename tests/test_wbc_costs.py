@@ -1,0 +1,187 @@
+"""Cost terms: activations and every residual's Jacobian against finite differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import robots
+import wbc
+from wbc import (
+    ContactSet,
+    ContactStage,
+    CostModel,
+    CostTerm,
+    MultibodyDynamics,
+    Quadratic,
+    SmoothAbs,
+)
+
+
+@pytest.mark.parametrize(
+    "activation",
+    [
+        Quadratic(),
+        Quadratic(np.array([1.0, 2.0, 0.5])),
+        SmoothAbs(0.1),
+        SmoothAbs(0.3, np.array([1.0, 3.0, 0.2])),
+    ],
+    ids=["quad", "wquad", "sabs", "wsabs"],
+)
+def test_activation_gradient_and_hessian(activation):
+    rng = np.random.default_rng(0)
+    r = rng.standard_normal(3)
+    J = np.eye(3)
+    h = 1e-6
+    g = np.zeros(3)
+    H = np.zeros((3, 3))
+    value = activation.derivatives(r, J, g, H, 1.0)
+    assert value == pytest.approx(activation.value(r), abs=1e-14)
+    gn = np.array(
+        [(activation.value(r + h * e) - activation.value(r - h * e)) / (2 * h) for e in np.eye(3)]
+    )
+    np.testing.assert_allclose(g, gn, atol=1e-8)
+    # For these activations the Gauss-Newton Hessian in r is the exact Hessian.
+    Hn = np.zeros((3, 3))
+    for i, e in enumerate(np.eye(3)):
+        gp, gm = np.zeros(3), np.zeros(3)
+        activation.derivatives(r + h * e, J, gp, np.zeros((3, 3)), 1.0)
+        activation.derivatives(r - h * e, J, gm, np.zeros((3, 3)), 1.0)
+        Hn[:, i] = (gp - gm) / (2 * h)
+    np.testing.assert_allclose(H, Hn, atol=1e-6)
+    assert np.linalg.eigvalsh(H).min() > 0
+
+
+def test_smooth_abs_is_linear_far_away():
+    a = SmoothAbs(0.01)
+    assert a.value(np.array([10.0])) == pytest.approx(10.0 - 0.01, rel=1e-6)
+    assert a.value(np.array([0.001])) == pytest.approx(0.5 * 0.001**2 / 0.01, rel=1e-2)
+    with pytest.raises(wbc.WBCError, match="positive"):
+        SmoothAbs(0.0)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    robot = robots.load("g1")
+    dyn = MultibodyDynamics(robot)
+    rng = np.random.default_rng(1)
+    st = dyn.state
+    x = st.integrate(
+        np.concatenate([robot.q_standing, np.zeros(robot.nv)]), 0.2 * rng.standard_normal(st.ndx)
+    )
+    x[robot.nq :] = rng.standard_normal(robot.nv)
+    u = rng.standard_normal(dyn.nu)
+    return robot, dyn, x, u, rng
+
+
+def _residuals(robot, dyn, rng):
+    m = robot.model
+    torso, pelvis = m.getFrameId(robot.torso_frame), m.getFrameId(robot.base_frame)
+    lf, rf = (f.frame_id for f in robot.feet)
+    st = dyn.state
+    return {
+        "state": wbc.StateResidual(st, st.integrate(st.zero(), rng.standard_normal(st.ndx))),
+        "control": wbc.ControlResidual(dyn.nu, rng.standard_normal(dyn.nu)),
+        "joint_velocity": wbc.JointVelocityResidual(robot.nv),
+        "com": wbc.CoMPositionResidual(rng.standard_normal(3)),
+        "com_velocity": wbc.CoMVelocityResidual(rng.standard_normal(3)),
+        "foot_position": wbc.FramePositionResidual(lf, rng.standard_normal(3)),
+        "torso_height": wbc.FramePositionResidual(torso, [0.9], axes=(2,)),
+        "foot_velocity": wbc.FrameVelocityResidual(rf, rng.standard_normal(3)),
+        "pelvis_angular_velocity": wbc.FrameVelocityResidual(pelvis, None, (3, 4, 5)),
+        "torso_vertical_velocity": wbc.FrameVelocityResidual(torso, None, (2,)),
+        "foot_yaw_rate": wbc.FrameVelocityResidual(lf, None, (5,)),
+        "pelvis_torso_alignment": wbc.RelativeOrientationResidual(pelvis, torso),
+        "pelvis_foot_alignment": wbc.RelativeOrientationResidual(pelvis, rf),
+        "torso_vertical": wbc.FrameVerticalResidual(torso),
+        "foot_vertical": wbc.FrameVerticalResidual(lf),
+    }
+
+
+def test_every_residual_jacobian_matches_finite_differences(setup):
+    robot, dyn, x, u, rng = setup
+    st, nv, nu = dyn.state, robot.nv, dyn.nu
+    kin = dyn.kinematics
+    need_all = wbc.Need.VELOCITY | wbc.Need.FRAMES | wbc.Need.COM | wbc.Need.VELOCITY_DERIVATIVES
+
+    def residual(res, xx, uu):
+        kin.compute(xx[: robot.nq], xx[robot.nq :], need_all, False)
+        r = np.zeros(res.nr)
+        res.calc(kin, xx, uu, r)
+        return r
+
+    h = 1e-6
+    for name, res in _residuals(robot, dyn, rng).items():
+        sp = res.span(nv, nu)
+        J = np.zeros((res.nr, sp.stop - sp.start))
+        res.init_jacobian(J)
+        kin.compute(x[: robot.nq], x[robot.nq :], res.need, True)
+        res.calc(kin, x, u, np.zeros(res.nr))
+        res.jacobian(kin, x, u, J)
+        Jn = np.zeros((res.nr, 2 * nv + nu))
+        for i in range(2 * nv + nu):
+            if i < 2 * nv:
+                e = np.zeros(st.ndx)
+                e[i] = h
+                rp, rm = residual(res, st.integrate(x, e), u), residual(res, st.integrate(x, -e), u)
+            else:
+                du = np.zeros(nu)
+                du[i - 2 * nv] = h
+                rp, rm = residual(res, x, u + du), residual(res, x, u - du)
+            Jn[:, i] = (rp - rm) / (2 * h)
+        outside = np.delete(Jn, np.arange(sp.start, sp.stop), axis=1)
+        assert np.abs(outside).max(initial=0.0) < 1e-7, (
+            f"{name}: depends on columns outside its span"
+        )
+        np.testing.assert_allclose(J, Jn[:, sp], atol=1e-6, err_msg=name)
+
+
+def test_stage_cost_gradient_and_hessian(setup):
+    """The stage's gradient is the FD of its cost; its Hessian is the Gauss-Newton one."""
+    robot, dyn, x, u, rng = setup
+    terms = [
+        CostTerm(
+            n,
+            r,
+            float(rng.uniform(0.5, 2.0)),
+            SmoothAbs(0.1) if n in ("com", "foot_position") else Quadratic(),
+        )
+        for n, r in _residuals(robot, dyn, rng).items()
+    ]
+    stage = ContactStage(dyn, CostModel(terms), ContactSet.none(), dt=0.01)
+    data = stage.create_data()
+    stage.calc_diff(data, x, u)
+    d2 = stage.create_data()
+    assert stage.calc(d2, x, u) == pytest.approx(data.cost, rel=1e-12)
+    st = dyn.state
+    h = 1e-6
+    nz = st.ndx + dyn.nu
+    g = np.zeros(nz)
+    for i in range(nz):
+        if i < st.ndx:
+            e = np.zeros(st.ndx)
+            e[i] = h
+            cp = stage.calc(d2, st.integrate(x, e), u)
+            cm = stage.calc(d2, st.integrate(x, -e), u)
+        else:
+            du = np.zeros(dyn.nu)
+            du[i - st.ndx] = h
+            cp, cm = stage.calc(d2, x, u + du), stage.calc(d2, x, u - du)
+        g[i] = (cp - cm) / (2 * h)
+    np.testing.assert_allclose(data.Lz, g, atol=1e-6 * max(1.0, np.abs(g).max()))
+    np.testing.assert_allclose(data.Lzz, data.Lzz.T, atol=1e-12)
+    assert np.linalg.eigvalsh(data.Lzz).min() > -1e-9
+
+
+def test_cost_model_names_and_weights():
+    res = wbc.ControlResidual(2)
+    costs = CostModel([CostTerm("u", res, 1.0)])
+    assert costs["u"].residual is res
+    with pytest.raises(wbc.WBCError, match="duplicate"):
+        costs.add(CostTerm("u", res))
+    with pytest.raises(wbc.WBCError, match="no cost term 'v'; terms: u"):
+        costs["v"]
+    with pytest.raises(wbc.WBCError, match="weight"):
+        CostTerm("w", res, -1.0)
+    with pytest.raises(wbc.WBCError, match="3 entries"):
+        wbc.CoMPositionResidual([0.0, 1.0])

@@ -1,0 +1,499 @@
+"""Cost terms: weighted activations of residuals, with analytic Gauss-Newton derivatives.
+
+A term is ``weight * a(r(x, u))`` with a residual ``r`` (``nr`` entries) and an
+activation ``a``. Its gradient and Gauss-Newton Hessian in ``z = (dq, dv, u)`` are
+``weight * J^T a'(r)`` and ``weight * J^T a''(r) J`` with ``J = dr/dz`` (only the
+columns ``span`` of ``z`` the residual depends on are stored).
+
+Residuals read the robot's kinematics from a `Kinematics` context that the stage
+fills once per knot (forward kinematics, frame placements, CoM, Jacobians), so that
+ten terms on one robot share a single kinematics pass.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import enum
+
+import numpy as np
+import pinocchio as pin
+
+from ._errors import WBCError
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+LOCAL = pin.ReferenceFrame.LOCAL
+
+
+class Need(enum.Flag):
+    """What a residual needs the stage to compute before it is called."""
+
+    NONE = 0
+    VELOCITY = enum.auto()  #: forward kinematics with v (else positions only)
+    FRAMES = enum.auto()  #: frame placements
+    COM = enum.auto()  #: CoM position (and velocity with VELOCITY)
+    VELOCITY_DERIVATIVES = enum.auto()  #: computeForwardKinematicsDerivatives
+    FORCES = enum.auto()  #: contact forces and their derivatives
+
+
+class Kinematics:
+    """The kinematics of one knot, computed by the stage for its residuals.
+
+    Attributes:
+        model, data: the Pinocchio model and a data object for kinematics only.
+        q, v: configuration (nq,) and velocity (nv,) at which ``data`` was computed.
+        diff: True in ``calc_diff`` (Jacobians available), False in ``calc``.
+        forces: contact wrenches of the soles in contact, in each sole frame, (6 * nc,).
+        dforces: their derivatives with respect to (dq, dv, u), (6 * nc, 2 nv + nu).
+        contact_sides: the sides in contact, in the order of ``forces``.
+    """
+
+    def __init__(self, model: pin.Model, nu: int) -> None:
+        self.model = model
+        self.data = model.createData()
+        self.nq, self.nv, self.nu = model.nq, model.nv, nu
+        self.q = np.zeros(model.nq)
+        self.v = np.zeros(model.nv)
+        self.diff = False
+        self.forces = np.zeros(0)
+        self.dforces = np.zeros((0, 2 * model.nv + nu))
+        self.contact_sides: tuple = ()
+        self._zero_a = np.zeros(model.nv)
+        self.dvcom_dq = np.zeros((3, model.nv))
+
+    def compute(self, q: np.ndarray, v: np.ndarray, need: Need, diff: bool) -> None:
+        m, d = self.model, self.data
+        self.q, self.v, self.diff = q, v, diff
+        if diff and Need.VELOCITY_DERIVATIVES in need:
+            pin.computeForwardKinematicsDerivatives(m, d, q, v, self._zero_a)
+        elif Need.VELOCITY in need:
+            pin.forwardKinematics(m, d, q, v)
+        else:
+            pin.forwardKinematics(m, d, q)
+        if Need.FRAMES in need:
+            pin.updateFramePlacements(m, d)
+        if Need.COM in need:
+            level = (
+                pin.KinematicLevel.VELOCITY
+                if Need.VELOCITY in need
+                else pin.KinematicLevel.POSITION
+            )
+            pin.centerOfMass(m, d, level, True)
+            if diff and Need.VELOCITY in need:
+                # Before jacobianCenterOfMass, which overwrites what this derivative reads.
+                self.dvcom_dq[:] = pin.getCenterOfMassVelocityDerivatives(m, d)
+        if diff:
+            if Need.VELOCITY_DERIVATIVES not in need:
+                pin.computeJointJacobians(m, d)
+            if Need.COM in need:
+                pin.jacobianCenterOfMass(m, d, True)
+
+
+# --------------------------------------------------------------------------- activations
+
+
+class Activation(abc.ABC):
+    """Scalar function of a residual with its gradient and (Gauss-Newton) Hessian."""
+
+    @abc.abstractmethod
+    def value(self, r: np.ndarray) -> float: ...
+
+    @abc.abstractmethod
+    def derivatives(
+        self, r: np.ndarray, J: np.ndarray, grad: np.ndarray, hess: np.ndarray, scale: float
+    ) -> float:
+        """Add ``scale * J^T a'(r)`` to ``grad`` and ``scale * J^T a''(r) J`` to ``hess``."""
+
+
+class Quadratic(Activation):
+    """``a(r) = 0.5 Σ_i w_i r_i²`` (``w`` = 1 if not given)."""
+
+    def __init__(self, weights: np.ndarray | None = None) -> None:
+        self.w = None if weights is None else np.asarray(weights, dtype=float)
+        if self.w is not None and np.any(self.w < 0):
+            raise WBCError("activation weights must be >= 0")
+
+    def value(self, r: np.ndarray) -> float:
+        return 0.5 * float(r @ r) if self.w is None else 0.5 * float((self.w * r) @ r)
+
+    def derivatives(self, r, J, grad, hess, scale):
+        if self.w is None:
+            grad += (scale * r) @ J
+            hess += scale * (J.T @ J)
+            return 0.5 * float(r @ r)
+        wr = self.w * r
+        grad += (scale * wr) @ J
+        hess += J.T @ ((scale * self.w)[:, None] * J)
+        return 0.5 * float(wr @ r)
+
+
+class SmoothAbs(Activation):
+    """``a(r) = sqrt(Σ_i w_i r_i² + p²) - p`` (Tassa 2012): quadratic near 0, linear far.
+
+    Args:
+        p: the transition scale (in residual units), > 0.
+        weights: per-component weights ``w`` (default 1).
+    """
+
+    def __init__(self, p: float, weights: np.ndarray | None = None) -> None:
+        if not p > 0:
+            raise WBCError(f"smooth-abs scale p must be positive, got {p!r}")
+        self.p = float(p)
+        self.w = None if weights is None else np.asarray(weights, dtype=float)
+
+    def value(self, r: np.ndarray) -> float:
+        wr2 = float(r @ r) if self.w is None else float((self.w * r) @ r)
+        return np.sqrt(wr2 + self.p * self.p) - self.p
+
+    def derivatives(self, r, J, grad, hess, scale):
+        wr = r if self.w is None else self.w * r
+        s = np.sqrt(float(wr @ r) + self.p * self.p)
+        g = wr @ J  # J^T W r
+        grad += (scale / s) * g
+        WJ = J if self.w is None else self.w[:, None] * J
+        # Hessian W/s - (W r)(W r)^T / s³: positive definite for p > 0.
+        hess += (scale / s) * (J.T @ WJ) - (scale / s**3) * np.outer(g, g)
+        return s - self.p
+
+
+# --------------------------------------------------------------------------- residuals
+
+
+class Residual(abc.ABC):
+    """``r(x, u)`` with ``nr`` entries; ``span`` = the columns of z = (dq, dv, u) it depends on.
+
+    ``reference`` (when present) is an array updated in place between solves.
+    """
+
+    nr: int
+    need: Need = Need.NONE
+
+    def span(self, nv: int, nu: int) -> slice:
+        """Columns of ``z`` the residual depends on (default: dq)."""
+        return slice(0, nv)
+
+    def init_jacobian(self, J: np.ndarray) -> None:
+        """Write the constant part of the Jacobian once, when the buffer is created."""
+        return None
+
+    @abc.abstractmethod
+    def calc(self, kin: Kinematics, x: np.ndarray, u: np.ndarray | None, r: np.ndarray) -> None:
+        """Write the residual into ``r`` (nr,)."""
+
+    @abc.abstractmethod
+    def jacobian(self, kin: Kinematics, x: np.ndarray, u: np.ndarray | None, J: np.ndarray) -> None:
+        """Write ``dr/dz[span]`` into ``J`` (nr, width of span); ``calc`` was called just before."""
+
+
+def _vec(value, n: int, what: str) -> np.ndarray:
+    a = np.zeros(n) if value is None else np.array(value, dtype=float).reshape(-1)
+    if a.shape != (n,):
+        raise WBCError(f"{what} must have {n} entries, got shape {np.shape(value)}")
+    return a
+
+
+class StateResidual(Residual):
+    """``r = x ⊖ x_ref`` (ndx,): state regularization (Crocoddyl's ResidualModelState)."""
+
+    def __init__(self, state, reference: np.ndarray) -> None:
+        self.state = state
+        self.nq, self.nv = state.nq, state.nv
+        self.nr = state.ndx
+        self.reference = _vec(reference, state.nx, "state reference")
+
+    def span(self, nv, nu):
+        return slice(0, 2 * nv)
+
+    def calc(self, kin, x, u, r):
+        self.state.difference(self.reference, x, out=r)
+
+    def init_jacobian(self, J):
+        J[self.nv :, self.nv :] = np.eye(self.nv)
+
+    def jacobian(self, kin, x, u, J):
+        nv, nq = self.nv, self.nq
+        J[:nv, :nv] = pin.dDifference(self.state.model, self.reference[:nq], x[:nq], pin.ARG1)
+
+
+class ControlResidual(Residual):
+    """``r = u - u_ref`` (nu,)."""
+
+    def __init__(self, nu: int, reference: np.ndarray | None = None) -> None:
+        self.nr = nu
+        self.reference = _vec(reference, nu, "control reference")
+
+    def span(self, nv, nu):
+        return slice(2 * nv, 2 * nv + nu)
+
+    def calc(self, kin, x, u, r):
+        np.subtract(u, self.reference, out=r)
+
+    def init_jacobian(self, J):
+        J[:] = np.eye(self.nr)
+
+    def jacobian(self, kin, x, u, J):
+        pass
+
+
+class JointVelocityResidual(Residual):
+    """``r = v_joints - ref`` (nv - 6,): the actuated joints' velocities."""
+
+    def __init__(self, nv: int, reference: np.ndarray | None = None) -> None:
+        self.nr = nv - 6
+        self.reference = _vec(reference, self.nr, "joint velocity reference")
+
+    def span(self, nv, nu):
+        return slice(nv + 6, 2 * nv)
+
+    def calc(self, kin, x, u, r):
+        np.subtract(x[kin.nq + 6 :], self.reference, out=r)
+
+    def init_jacobian(self, J):
+        J[:] = np.eye(self.nr)
+
+    def jacobian(self, kin, x, u, J):
+        pass
+
+
+class CoMPositionResidual(Residual):
+    """``r = c(q) - c_ref`` (3,), world frame. [m]"""
+
+    nr = 3
+    need = Need.COM
+
+    def __init__(self, reference: np.ndarray | None = None) -> None:
+        self.reference = _vec(reference, 3, "CoM reference")
+
+    def calc(self, kin, x, u, r):
+        np.subtract(kin.data.com[0], self.reference, out=r)
+
+    def jacobian(self, kin, x, u, J):
+        J[:] = kin.data.Jcom
+
+
+class CoMVelocityResidual(Residual):
+    """``r = ċ(q, v) - ċ_ref`` (3,), world frame. [m/s]"""
+
+    nr = 3
+    need = Need.COM | Need.VELOCITY
+
+    def __init__(self, reference: np.ndarray | None = None) -> None:
+        self.reference = _vec(reference, 3, "CoM velocity reference")
+
+    def span(self, nv, nu):
+        return slice(0, 2 * nv)
+
+    def calc(self, kin, x, u, r):
+        np.subtract(kin.data.vcom[0], self.reference, out=r)
+
+    def jacobian(self, kin, x, u, J):
+        nv = kin.nv
+        J[:, :nv] = kin.dvcom_dq
+        J[:, nv:] = kin.data.Jcom
+
+
+class FramePositionResidual(Residual):
+    """``r = p_f(q)[axes] - ref`` in the world frame (e.g. a foot, or the torso height). [m]"""
+
+    need = Need.FRAMES
+
+    def __init__(self, frame_id: int, reference=None, axes=(0, 1, 2)) -> None:
+        self.frame_id = int(frame_id)
+        self.axes = np.array(axes, dtype=int)
+        self.nr = len(self.axes)
+        self.reference = _vec(reference, self.nr, "frame position reference")
+
+    def calc(self, kin, x, u, r):
+        np.subtract(kin.data.oMf[self.frame_id].translation[self.axes], self.reference, out=r)
+
+    def jacobian(self, kin, x, u, J):
+        Jf = pin.getFrameJacobian(kin.model, kin.data, self.frame_id, LWA)
+        J[:] = Jf[self.axes]
+
+
+class FrameVelocityResidual(Residual):
+    """``r = ν_f(q, v)[components] - ref``: spatial velocity of a frame at its origin,
+    world-aligned axes, components 0-2 linear [m/s], 3-5 angular [rad/s].
+
+    Foot velocity: components (0, 1, 2); pelvis angular velocity (3, 4, 5); torso
+    vertical velocity (2,); foot yaw rate (5,).
+    """
+
+    need = Need.FRAMES | Need.VELOCITY | Need.VELOCITY_DERIVATIVES
+
+    def __init__(self, frame_id: int, reference=None, components=(0, 1, 2)) -> None:
+        self.frame_id = int(frame_id)
+        self.components = np.array(components, dtype=int)
+        self.nr = len(self.components)
+        self.reference = _vec(reference, self.nr, "frame velocity reference")
+
+    def span(self, nv, nu):
+        return slice(0, 2 * nv)
+
+    def calc(self, kin, x, u, r):
+        vel = pin.getFrameVelocity(kin.model, kin.data, self.frame_id, LWA).vector
+        np.subtract(vel[self.components], self.reference, out=r)
+
+    def jacobian(self, kin, x, u, J):
+        # Pinocchio's LOCAL_WORLD_ALIGNED velocity derivative misses the rotation of the
+        # axes with q; rotate the LOCAL derivatives ourselves:
+        # ν_w = R ν_l  =>  dν_w = R dν_l - R [ν_l]× dθ,  dθ = J_l,ang dq.
+        m, d = kin.model, kin.data
+        dl_dq, dl_dv = pin.getFrameVelocityDerivatives(m, d, self.frame_id, LOCAL)
+        R = d.oMf[self.frame_id].rotation
+        nu_l = pin.getFrameVelocity(m, d, self.frame_id, LOCAL)
+        Jang = pin.getFrameJacobian(m, d, self.frame_id, LOCAL)[3:]
+        nv = kin.nv
+        tmp = self._tmp
+        tmp[:3, :nv] = R @ (dl_dq[:3] - pin.skew(nu_l.linear) @ Jang)
+        tmp[3:, :nv] = R @ (dl_dq[3:] - pin.skew(nu_l.angular) @ Jang)
+        tmp[:3, nv:] = R @ dl_dv[:3]
+        tmp[3:, nv:] = R @ dl_dv[3:]
+        J[:] = tmp[self.components]
+
+    def init_jacobian(self, J):
+        self._tmp = np.zeros((6, J.shape[1]))
+
+
+class RelativeOrientationResidual(Residual):
+    """``r = log3(R_a^T R_b)`` (3,): how far frame b's orientation is from frame a's. [rad]"""
+
+    nr = 3
+    need = Need.FRAMES
+
+    def __init__(self, frame_a: int, frame_b: int) -> None:
+        self.frame_a, self.frame_b = int(frame_a), int(frame_b)
+
+    def calc(self, kin, x, u, r):
+        Ra = kin.data.oMf[self.frame_a].rotation
+        Rb = kin.data.oMf[self.frame_b].rotation
+        r[:] = pin.log3(Ra.T @ Rb)
+
+    def jacobian(self, kin, x, u, J):
+        m, d = kin.model, kin.data
+        Ra = d.oMf[self.frame_a].rotation
+        R = Ra.T @ d.oMf[self.frame_b].rotation
+        Ja = pin.getFrameJacobian(m, d, self.frame_a, LOCAL)[3:]
+        Jb = pin.getFrameJacobian(m, d, self.frame_b, LOCAL)[3:]
+        J[:] = pin.Jlog3(R) @ (Jb - R.T @ Ja)
+
+
+class FrameVerticalResidual(Residual):
+    """``r = (R_f e_z)[x, y]`` (2,): the world x, y components of a frame's z axis
+    (zero when that axis is vertical)."""
+
+    nr = 2
+    need = Need.FRAMES
+    _SKEW_EZ = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+    def __init__(self, frame_id: int) -> None:
+        self.frame_id = int(frame_id)
+
+    def calc(self, kin, x, u, r):
+        r[:] = kin.data.oMf[self.frame_id].rotation[:2, 2]
+
+    def jacobian(self, kin, x, u, J):
+        R = kin.data.oMf[self.frame_id].rotation
+        Jw = pin.getFrameJacobian(kin.model, kin.data, self.frame_id, LOCAL)[3:]
+        # d(R e_z) = R (ω × e_z) = -R [e_z]× ω
+        J[:] = -(R[:2] @ self._SKEW_EZ) @ Jw
+
+
+# --------------------------------------------------------------------------- terms and sums
+
+
+@dataclasses.dataclass(eq=False)
+class CostTerm:
+    """``weight * activation(residual)``; ``weight`` may be changed between solves."""
+
+    name: str
+    residual: Residual
+    weight: float = 1.0
+    activation: Activation = dataclasses.field(default_factory=Quadratic)
+
+    def __post_init__(self) -> None:
+        if not self.weight >= 0:
+            raise WBCError(f"cost term {self.name!r}: weight must be >= 0, got {self.weight!r}")
+
+
+class CostData:
+    """Residual and Jacobian buffers of one cost model at one knot."""
+
+    def __init__(self, terms: list[CostTerm], nv: int, nu: int) -> None:
+        self.r = [np.zeros(t.residual.nr) for t in terms]
+        self.spans = [t.residual.span(nv, nu) for t in terms]
+        self.J = [
+            np.zeros((t.residual.nr, s.stop - s.start))
+            for t, s in zip(terms, self.spans, strict=True)
+        ]
+        self.values = np.zeros(len(terms))
+        for t, J in zip(terms, self.J, strict=True):
+            t.residual.init_jacobian(J)
+
+
+class CostModel:
+    """A sum of named cost terms (names unique); ``costs["com"]`` gives a term."""
+
+    def __init__(self, terms: list[CostTerm] | tuple[CostTerm, ...] = ()) -> None:
+        self.terms: list[CostTerm] = []
+        self._index: dict[str, int] = {}
+        for t in terms:
+            self.add(t)
+
+    def add(self, term: CostTerm) -> CostTerm:
+        if term.name in self._index:
+            raise WBCError(f"duplicate cost term name {term.name!r}")
+        self._index[term.name] = len(self.terms)
+        self.terms.append(term)
+        return term
+
+    def __getitem__(self, name: str) -> CostTerm:
+        try:
+            return self.terms[self._index[name]]
+        except KeyError:
+            raise WBCError(
+                f"no cost term {name!r}; terms: {', '.join(self._index) or 'none'}"
+            ) from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._index
+
+    @property
+    def need(self) -> Need:
+        need = Need.NONE
+        for t in self.terms:
+            if t.weight > 0:
+                need |= t.residual.need
+        return need
+
+    def create_data(self, nv: int, nu: int) -> CostData:
+        return CostData(self.terms, nv, nu)
+
+    def calc(self, cd: CostData, kin: Kinematics, x, u) -> float:
+        total = 0.0
+        for i, t in enumerate(self.terms):
+            if t.weight == 0:
+                cd.values[i] = 0.0
+                continue
+            r = cd.r[i]
+            t.residual.calc(kin, x, u, r)
+            cd.values[i] = t.weight * t.activation.value(r)
+            total += cd.values[i]
+        return total
+
+    def calc_diff(
+        self, cd: CostData, kin: Kinematics, x, u, Lz: np.ndarray, Lzz: np.ndarray, scale: float
+    ) -> float:
+        """Add ``scale *`` gradient and Gauss-Newton Hessian to ``Lz``, ``Lzz``; return the cost."""
+        total = 0.0
+        for i, t in enumerate(self.terms):
+            if t.weight == 0:
+                cd.values[i] = 0.0
+                continue
+            r, J, sp = cd.r[i], cd.J[i], cd.spans[i]
+            t.residual.calc(kin, x, u, r)
+            t.residual.jacobian(kin, x, u, J)
+            v = t.activation.derivatives(r, J, Lz[sp], Lzz[sp, sp], scale * t.weight)
+            cd.values[i] = t.weight * v
+            total += cd.values[i]
+        return total
