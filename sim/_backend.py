@@ -183,6 +183,16 @@ class Backend(abc.ABC):
         frame_id = model.getFrameId(link, pin.FrameType.BODY)
         return push, frame_id, self._link_handle(link, frame_id)
 
+    def _foot_link_names(self) -> dict[Side, set[str]]:
+        """Per foot, every URDF link rigidly attached to the foot's joint (sole links,
+        the ankle link that carries the collision geometry...)."""
+        model = self.robot.model
+        return {
+            foot.side: {f.name for f in model.frames
+                        if f.type == pin.FrameType.BODY and f.parentJoint == foot.joint_id}
+            for foot in self.robot.feet
+        }
+
     def _frame_origin(self, frame_id: int) -> np.ndarray:
         q, _ = self.state()
         pin.forwardKinematics(self.robot.model, self._pin_data, q)

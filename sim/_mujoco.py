@@ -62,8 +62,14 @@ class MuJoCoBackend(Backend):
         self.data = mujoco.MjData(self.model)
         m = self.model
         names = [m.joint(j).name for j in range(m.njnt)]
-        if m.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE or names[1:] != list(robot.joint_names):
+        if m.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE or sorted(names[1:]) != sorted(
+            robot.joint_names
+        ):
             raise SimError(f"MuJoCo's joints of {robot.urdf_path.name} differ from Pinocchio's")
+        # MuJoCo may order the URDF tree differently (Talos): index joints by name.
+        jid = {n: j for j, n in enumerate(names)}
+        self._qadr = np.array([m.jnt_qposadr[jid[n]] for n in robot.joint_names])
+        self._dadr = np.array([m.jnt_dofadr[jid[n]] for n in robot.joint_names])
         self._body_ids = {m.body(b).name: b for b in range(m.nbody)}
         self._floor = self._floor_geom
         self._geom_body = np.array(m.geom_bodyid)
@@ -71,6 +77,13 @@ class MuJoCoBackend(Backend):
         self._feet = {side: frozenset(self._body_ids[n] for n in links if n in self._body_ids)
                       for side, links in foot_bodies.items()}
         self._foot_body_side = {b: side for side, bs in self._feet.items() for b in bs}
+        # Class of each geom's body: 0 left foot, 1 right foot, 2 another robot link.
+        self._geom_class = np.full(m.ngeom, 2, dtype=int)
+        for g in range(m.ngeom):
+            side = self._foot_body_side.get(int(self._geom_body[g]))
+            if side is not None:
+                self._geom_class[g] = 0 if side is Side.LEFT else 1
+        self._contacts = None
         self._force6 = np.zeros(6)
         self._xfrc_dirty = False
         self._badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
@@ -118,65 +131,65 @@ class MuJoCoBackend(Backend):
     def _floor_geom(self) -> int:
         return self.model.geom("rw_floor").id
 
-    def _foot_link_names(self) -> dict[Side, set[str]]:
-        import pinocchio as pin
-
-        model = self.robot.model
-        return {
-            foot.side: {f.name for f in model.frames
-                        if f.type == pin.FrameType.BODY and f.parentJoint == foot.joint_id}
-            for foot in self.robot.feet
-        }
-
     # -------------------------------------------------------------- Backend API
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         d = self.data
-        q = d.qpos.copy()
-        v = d.qvel.copy()
-        w, x, y, z = q[3:7]
+        q = np.empty(self.robot.nq)
+        v = np.empty(self.robot.nv)
+        q[:3] = d.qpos[:3]
+        w, x, y, z = d.qpos[3:7]
         q[3:7] = (x, y, z, w)
+        q[7:] = d.qpos[self._qadr]
         rot = d.xmat[1].reshape(3, 3)  # body 1 = root (the free joint's body)
         v[:3] = rot.T @ d.qvel[:3]
+        v[3:6] = d.qvel[3:6]
+        v[6:] = d.qvel[self._dadr]
         return q, v
+
+    def _floor_contacts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Indices, robot geom and its class (0 left, 1 right, 2 other link) of the
+        active floor contacts of the last step (computed once per step)."""
+        if self._contacts is None:
+            con = self.data.contact
+            if self.data.ncon == 0:
+                empty = np.empty(0, dtype=int)
+                self._contacts = (empty, empty, empty)
+            else:
+                g1, g2 = con.geom1, con.geom2
+                on_floor = ((g1 == self._floor) | (g2 == self._floor)) & (con.exclude == 0)
+                idx = np.flatnonzero(on_floor)
+                other = np.where(g1[idx] == self._floor, g2[idx], g1[idx])
+                self._contacts = (idx, other, self._geom_class[other])
+        return self._contacts
 
     def contact_wrenches(self) -> dict[Side, FootContact]:
         mj, m, d = self._mj, self.model, self.data
-        pts: dict[Side, list] = {Side.LEFT: [], Side.RIGHT: []}
-        for i in range(d.ncon):
-            con = d.contact[i]
-            g1, g2 = con.geom1, con.geom2
-            if con.exclude != 0 or (g1 != self._floor and g2 != self._floor):
-                continue
-            other = g2 if g1 == self._floor else g1
-            side = self._foot_body_side.get(self._geom_body[other])
-            if side is None:
-                continue
-            mj.mj_contactForce(m, d, i, self._force6)
-            # Contact-frame force of geom1 on geom2, rows of con.frame = normal, t1, t2.
-            force = con.frame.reshape(3, 3).T @ self._force6[:3]
-            if other == g1:
-                force = -force
-            pts[side].append((con.pos.copy(), force))
-        out = {}
-        for side, lst in pts.items():
-            if lst:
-                out[side] = FootContact.from_points(np.array([x[0] for x in lst]),
-                                                    np.array([x[1] for x in lst]))
-            else:
-                out[side] = FootContact.from_points(np.empty((0, 3)), np.empty((0, 3)))
+        idx, _, cls = self._floor_contacts()
+        feet = cls < 2
+        out = {Side.LEFT: FootContact.from_points(np.empty((0, 3)), np.empty((0, 3)))}
+        out[Side.RIGHT] = out[Side.LEFT]
+        if not feet.any():
+            return out
+        sel = idx[feet]
+        con = d.contact
+        frames = con.frame[sel].reshape(-1, 3, 3)
+        points = con.pos[sel]
+        # Contact-frame force of geom1 on geom2; rows of frame = normal, t1, t2.
+        local = np.empty((sel.size, 3))
+        for r, i in enumerate(sel):
+            mj.mj_contactForce(m, d, int(i), self._force6)
+            local[r] = self._force6[:3]
+        forces = np.einsum("kij,ki->kj", frames, local)
+        forces[con.geom2[sel] == self._floor] *= -1.0
+        sides = cls[feet]
+        for j, side in enumerate((Side.LEFT, Side.RIGHT)):
+            mask = sides == j
+            if mask.any():
+                out[side] = FootContact.from_points(points[mask], forces[mask])
         return out
 
     def non_foot_contact(self) -> bool:
-        d = self.data
-        for i in range(d.ncon):
-            con = d.contact[i]
-            g1, g2 = con.geom1, con.geom2
-            if con.exclude != 0 or (g1 != self._floor and g2 != self._floor):
-                continue
-            other = g2 if g1 == self._floor else g1
-            if self._geom_body[other] not in self._foot_body_side:
-                return True
-        return False
+        return bool(np.any(self._floor_contacts()[2] == 2))
 
     def total_mass(self) -> float:
         return float(self.model.body_mass.sum())
@@ -190,18 +203,21 @@ class MuJoCoBackend(Backend):
         mj.mj_resetData(self.model, d)
         d.qpos[:3] = q[:3]
         d.qpos[3:7] = (q[6], q[3], q[4], q[5])
-        d.qpos[7:] = q[7:]
+        d.qpos[self._qadr] = q[7:]
         mj.mj_kinematics(self.model, d)
         rot = d.xmat[1].reshape(3, 3)
         d.qvel[:3] = rot @ v[:3]
-        d.qvel[3:] = v[3:]
+        d.qvel[3:6] = v[3:6]
+        d.qvel[self._dadr] = v[6:]
         mj.mj_forward(self.model, d)
+        self._contacts = None
         self._warn0 = int(d.warning[self._badqacc].number)
 
     def _step(self, tau: np.ndarray) -> None:
         d = self.data
         d.ctrl[:] = tau
         self._mj.mj_step(self.model, d)
+        self._contacts = None
         if self._xfrc_dirty:
             d.xfrc_applied[:] = 0.0
             self._xfrc_dirty = False

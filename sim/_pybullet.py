@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
+import os
+import sys
 
 import numpy as np
 
@@ -26,6 +30,33 @@ def _quat_to_rot(qx: float, qy: float, qz: float, qw: float) -> np.ndarray:
     ])
 
 
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level stdout: PyBullet prints its build time and URDF warnings there,
+    which would corrupt a CLI's ``--json`` output."""
+    fd = 1  # C's stdout, whatever Python's sys.stdout is
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        # PyBullet writes both through Python's sys.stdout and C's stdout.
+        with open(os.devnull, "wb") as null, contextlib.redirect_stdout(io.StringIO()):
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        _flush_c_stdio()  # C stdio buffers when stdout is not a terminal
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+def _flush_c_stdio() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
 class PyBulletBackend(Backend):
     """`Backend` on PyBullet: one physics client per backend, every call passes its id.
 
@@ -42,15 +73,19 @@ class PyBulletBackend(Backend):
 
     def __init__(self, robot: Robot, *, dt: float = 1e-3, gui: bool = False) -> None:
         super().__init__(robot, dt=dt)
-        import pybullet as p
+        self._cid = -1
+        with _quiet_stdout():
+            import pybullet as p
 
-        self._p = p
-        self._cid = p.connect(p.GUI if gui else p.DIRECT)
+            self._p = p
+            self._cid = p.connect(p.GUI if gui else p.DIRECT)
         if self._cid < 0:
             hint = " (GUI needs a display)" if gui else ""
             raise SimError(f"could not connect to PyBullet{hint}")
+        self._contacts: tuple | None = None
         try:
-            self._load()
+            with _quiet_stdout():
+                self._load()
         except Exception:
             self.close()
             raise
@@ -102,8 +137,10 @@ class PyBulletBackend(Backend):
         self._com_in_base = np.array(info[3])
         self._rot_com_in_base = _quat_to_rot(*info[4])
         self._quat_com_in_base = tuple(info[4])
-        self._feet = {foot.side: self._link_index(foot.parent_link) for foot in robot.feet}
-        self._foot_links = frozenset(self._feet.values())
+        self._feet = {side: frozenset(self._link_index(n) for n in names)
+                      for side, names in self._foot_link_names().items()}
+        self._foot_side = {i: side for side, idx in self._feet.items() for i in idx}
+        self._foot_links = frozenset(self._foot_side)
         self.set_friction(1.0)
         self.reset(robot.q_standing)
 
@@ -137,15 +174,15 @@ class PyBulletBackend(Backend):
         return q, v
 
     def contact_wrenches(self) -> dict[Side, FootContact]:
-        pts: dict[int, list] = {idx: [] for idx in self._foot_links}
-        for c in self._p.getContactPoints(self._body, self._plane, physicsClientId=self._cid):
-            if c[3] in pts:
+        pts: dict[Side, list] = {side: [] for side in self._feet}
+        for c in self._contact_points():
+            side = self._foot_side.get(c[3])
+            if side is not None:
                 force = (c[9] * np.asarray(c[7]) + c[10] * np.asarray(c[11])
                          + c[12] * np.asarray(c[13]))
-                pts[c[3]].append((c[6], force))
+                pts[side].append((c[6], force))
         out = {}
-        for side, idx in self._feet.items():
-            lst = pts[idx]
+        for side, lst in pts.items():
             if lst:
                 out[side] = FootContact.from_points(np.array([x[0] for x in lst]),
                                                     np.array([x[1] for x in lst]))
@@ -154,10 +191,17 @@ class PyBulletBackend(Backend):
         return out
 
     def non_foot_contact(self) -> bool:
-        for c in self._p.getContactPoints(self._body, self._plane, physicsClientId=self._cid):
+        for c in self._contact_points():
             if c[3] not in self._foot_links and (c[9] > 0.0 or c[8] <= 0.0):
                 return True
         return False
+
+    def _contact_points(self) -> tuple:
+        """Robot-ground contact points of the last step (read once per step)."""
+        if self._contacts is None:
+            self._contacts = self._p.getContactPoints(self._body, self._plane,
+                                                      physicsClientId=self._cid)
+        return self._contacts
 
     def total_mass(self) -> float:
         return float(sum(self._p.getDynamicsInfo(self._body, i, physicsClientId=self._cid)[0]
@@ -178,12 +222,14 @@ class PyBulletBackend(Backend):
             p.resetJointState(body, j, float(q[7 + i]), float(v[6 + i]), physicsClientId=cid)
         # Contact points are otherwise those of the last step, before the reset.
         p.performCollisionDetection(physicsClientId=cid)
+        self._contacts = None
 
     def _step(self, tau: np.ndarray) -> None:
         p = self._p
         p.setJointMotorControlArray(self._body, self._joints, p.TORQUE_CONTROL,
                                     forces=tau.tolist(), physicsClientId=self._cid)
         p.stepSimulation(physicsClientId=self._cid)
+        self._contacts = None
 
     def _set_friction(self, mu: float) -> None:
         # PyBullet's combined friction is the product of both bodies' coefficients;

@@ -287,3 +287,19 @@ def test_pd_default_gains_follow_stack_and_stay_stable(g1):
         sim.PDController(g1, gains=sim.PDGains(kp=np.ones(3), kd=np.ones(3)))
     with pytest.raises(SimError, match=">= 0"):
         sim.PDGains(kp=-np.ones(3), kd=np.ones(3))
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+def test_talos_loads_and_pd_stands_1_s(name):
+    """Another robot: Talos (90 kg, MuJoCo orders its joints differently from Pinocchio)."""
+    talos = robots.load("talos")
+    with sim.make_backend(name, talos) as b:
+        assert b.total_mass() == pytest.approx(talos.mass, abs=1e-4)
+        rng = np.random.default_rng(2)
+        q, v = _random_state(talos, rng)
+        b.reset(q, v)
+        np.testing.assert_allclose(np.concatenate(b.state()), np.concatenate([q, v]), atol=1e-9)
+        ep = sim.run_episode(b, sim.PDController(talos), duration=1.0)
+    assert not ep.fell
+    assert ep.base_height.min() > talos.q_standing[2] - 0.06
+    assert ep.foot_contact[-1].all()

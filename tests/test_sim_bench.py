@@ -1,0 +1,21 @@
+"""`robustwalk bench sim`: both backends in one run, JSON keys, bad input."""
+
+import json
+
+from tune import cli
+
+
+def test_bench_sim_json_has_both_backends(capfd):
+    assert cli.main(["bench", "sim", "--json", "--duration", "0.2", "--steps", "50"]) == 0
+    out = capfd.readouterr().out.strip().splitlines()
+    assert len(out) == 1  # PyBullet's C-level prints must not corrupt the JSON
+    result = json.loads(out[0])
+    for key in ("pybullet_rtf", "mujoco_rtf", "pybullet_step_us", "mujoco_step_us"):
+        assert result[key] > 0
+    assert result["pybullet_fell"] is False and result["mujoco_fell"] is False
+
+
+def test_bench_sim_bad_duration_is_a_user_error(capfd):
+    assert cli.main(["bench", "sim", "--duration", "0"]) == 2
+    err = capfd.readouterr().err
+    assert "--duration must be > 0" in err and "Traceback" not in err

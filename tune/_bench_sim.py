@@ -1,0 +1,64 @@
+"""Simulator step time and real-time factor of a standing episode, per backend."""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import robots
+import sim
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
+    parser.add_argument("--duration", type=float, default=5.0,
+                        help="simulated seconds of the standing episode (default: 5)")
+    parser.add_argument("--steps", type=int, default=2000,
+                        help="steps timed one by one for the step time (default: 2000)")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="standing episodes per backend; the median is reported (default: 1)")
+
+
+def _check(args: argparse.Namespace) -> None:
+    if not args.duration > 0:
+        raise sim.SimError(f"--duration must be > 0 s, got {args.duration}")
+    if args.steps < 1 or args.repeat < 1:
+        raise sim.SimError(f"--steps and --repeat must be >= 1, got {args.steps}, {args.repeat}")
+
+
+def run(args: argparse.Namespace) -> dict:
+    """For each backend: median wall time of one ``step`` while standing under PD [µs],
+    median state read-out [µs], and the real-time factor (wall s per simulated s) of a
+    standing PD episode with state read-out, contact wrenches and full logging."""
+    _check(args)
+    robot = robots.load(args.robot)
+    out: dict = {"robot": robot.name, "dt": 1e-3, "episode_s": args.duration}
+    for kind in sim.BackendKind:
+        name = kind.value
+        with sim.make_backend(kind, robot) as backend:
+            ctrl = sim.PDController(robot, dt=backend.dt)
+            backend.reset(robot.q_standing)
+            step_s, state_s = [], []
+            for _ in range(args.steps):
+                t0 = time.perf_counter()
+                q, v = backend.state()
+                t1 = time.perf_counter()
+                tau = ctrl(backend.time, q, v)
+                t2 = time.perf_counter()
+                backend.step(tau)
+                t3 = time.perf_counter()
+                state_s.append(t1 - t0)
+                step_s.append(t3 - t2)
+            rtfs, fell = [], False
+            for _ in range(args.repeat):
+                ep = sim.run_episode(backend, sim.PDController(robot), duration=args.duration)
+                rtfs.append(ep.wall_s / ep.duration)
+                fell = fell or ep.fell
+        out[f"{name}_step_us"] = 1e6 * statistics.median(step_s)
+        out[f"{name}_state_us"] = 1e6 * statistics.median(state_s)
+        out[f"{name}_rtf"] = statistics.median(rtfs)
+        out[f"{name}_episode_loop_us"] = 1e6 * out[f"{name}_rtf"] * backend.dt
+        out[f"{name}_fell"] = fell
+    out["rtf_ratio_pybullet_over_mujoco"] = out["pybullet_rtf"] / out["mujoco_rtf"]
+    return out
