@@ -185,3 +185,31 @@ def test_cost_model_names_and_weights():
         CostTerm("w", res, -1.0)
     with pytest.raises(wbc.WBCError, match="3 entries"):
         wbc.CoMPositionResidual([0.0, 1.0])
+
+
+@pytest.mark.parametrize("activation", [Quadratic(np.linspace(0.1, 2.0, 70)), SmoothAbs(0.2)])
+def test_structured_gauss_newton_equals_generic(setup, activation):
+    """Residuals with structured Jacobians (state, control) assemble J^T a'' J exactly."""
+    from wbc._costs import _add_gauss_newton
+
+    robot, dyn, x, u, rng = setup
+    kin = dyn.kinematics
+    for res in (wbc.StateResidual(dyn.state, dyn.state.integrate(dyn.state.zero(),
+                                                                 rng.standard_normal(70))),
+                wbc.JointVelocityResidual(robot.nv)):
+        if res.nr != getattr(activation.w, "shape", (res.nr,))[0]:
+            continue
+        sp = res.span(robot.nv, dyn.nu)
+        J = np.zeros((res.nr, sp.stop - sp.start))
+        res.init_jacobian(J)
+        r = np.zeros(res.nr)
+        kin.compute(x[: robot.nq], x[robot.nq :], res.need, True)
+        res.calc(kin, x, u, r)
+        res.jacobian(kin, x, u, J)
+        _, g, h, c = activation.local(r)
+        g1, H1 = np.zeros(J.shape[1]), np.zeros((J.shape[1],) * 2)
+        g2, H2 = np.zeros(J.shape[1]), np.zeros((J.shape[1],) * 2)
+        res.add_gauss_newton(J, g, h, c, g1, H1, 0.7)
+        _add_gauss_newton(J, g, h, c, g2, H2, 0.7)
+        np.testing.assert_allclose(g1, g2, atol=1e-12)
+        np.testing.assert_allclose(H1, H2, atol=1e-10)

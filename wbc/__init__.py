@@ -3,8 +3,10 @@
 from ._boxqp import BoxQPResult, box_qp
 from ._costs import (
     Activation,
+    Barrier,
     CoMPositionResidual,
     CoMVelocityResidual,
+    ContactWrenchResidual,
     ControlResidual,
     CostModel,
     CostTerm,
@@ -26,14 +28,17 @@ from ._reference import ReferenceProblem, reference_problem
 from ._solver import Problem, Result, SolverSettings, Status, WarmStart, shift, solve
 from ._stage import LQStage, StageData, StageModel
 from ._state import MultibodyState, VectorState
+from ._wholebody import WholeBodyWeights, set_references, whole_body_costs
 
 __all__ = [
     "Activation",
+    "Barrier",
     "BoxQPResult",
     "CoMPositionResidual",
     "CoMVelocityResidual",
     "ContactSet",
     "ContactStage",
+    "ContactWrenchResidual",
     "ControlResidual",
     "CostModel",
     "CostTerm",
@@ -62,8 +67,11 @@ __all__ = [
     "VectorState",
     "WBCError",
     "WarmStart",
+    "WholeBodyWeights",
     "box_qp",
     "reference_problem",
+    "set_references",
     "shift",
     "solve",
+    "whole_body_costs",
 ]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import scipy.linalg as sla
+from scipy.linalg import lapack
 
 _ARMIJO = 0.1
 _STEP_DECREASE = 0.6
@@ -28,7 +28,9 @@ class BoxQPResult:
     Attributes:
         x: minimizer, shape (n,).
         free: boolean mask of variables not clamped at a bound, shape (n,).
-        chol: lower Cholesky factor of ``H[free][:, free]`` (nf, nf), or None if nothing is free.
+        chol: lower Cholesky factor of ``H[free][:, free]`` (nf, nf; its upper triangle is
+            not cleaned: use it with ``scipy.linalg.lapack.dpotrs(chol, b, lower=1)``), or
+            None if nothing is free.
         ok: False if a Cholesky factorization failed (``H_ff`` not positive definite).
         iterations: Newton iterations done.
     """
@@ -66,9 +68,8 @@ def box_qp(
             chol = None
             break
         if old_free is None or not np.array_equal(free, old_free):
-            try:
-                chol = np.linalg.cholesky(H[np.ix_(free, free)])
-            except np.linalg.LinAlgError:
+            chol = _cholesky(H[np.ix_(free, free)])
+            if chol is None:
                 return BoxQPResult(x=x, free=free, chol=None, ok=False, iterations=it)
             old_free = free
         gf = grad[free]
@@ -76,7 +77,7 @@ def box_qp(
             break
         # Newton step on the free subspace; clamped variables stay put.
         dx = np.zeros(n)
-        dx[free] = -sla.cho_solve((chol, True), gf)
+        dx[free] = -lapack.dpotrs(chol, gf, lower=1)[0]
         sdotg = float(dx @ grad)
         if sdotg >= 0:
             break
@@ -102,8 +103,13 @@ def box_qp(
     if not free.any():
         return BoxQPResult(x=x, free=free, chol=None, ok=True, iterations=it)
     if old_free is None or not np.array_equal(free, old_free):
-        try:
-            chol = np.linalg.cholesky(H[np.ix_(free, free)])
-        except np.linalg.LinAlgError:
+        chol = _cholesky(H[np.ix_(free, free)])
+        if chol is None:
             return BoxQPResult(x=x, free=free, chol=None, ok=False, iterations=it)
     return BoxQPResult(x=x, free=free, chol=chol, ok=True, iterations=it)
+
+
+def _cholesky(A: np.ndarray) -> np.ndarray | None:
+    """Lower Cholesky factor (for lapack.dpotrs; upper triangle not cleaned), None if not PD."""
+    c, info = lapack.dpotrf(A, lower=1, clean=0)
+    return c if info == 0 else None

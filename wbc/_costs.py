@@ -93,16 +93,35 @@ class Kinematics:
 
 
 class Activation(abc.ABC):
-    """Scalar function of a residual with its gradient and (Gauss-Newton) Hessian."""
+    """Scalar function ``a(r)`` of a residual.
+
+    Its Hessian in ``r`` has the form ``diag(h) - c g g^T`` (``g = a'(r)``), which covers
+    the weighted quadratic (``c = 0``) and the smooth-abs, and lets residuals with a
+    structured Jacobian assemble ``J^T a'' J`` cheaply.
+    """
 
     @abc.abstractmethod
     def value(self, r: np.ndarray) -> float: ...
 
     @abc.abstractmethod
+    def local(self, r: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, float]:
+        """``(a(r), g = a'(r), h, c)`` with ``a''(r) = diag(h) - c g g^T``."""
+
     def derivatives(
         self, r: np.ndarray, J: np.ndarray, grad: np.ndarray, hess: np.ndarray, scale: float
     ) -> float:
         """Add ``scale * J^T a'(r)`` to ``grad`` and ``scale * J^T a''(r) J`` to ``hess``."""
+        value, g, h, c = self.local(r)
+        _add_gauss_newton(J, g, h, c, grad, hess, scale)
+        return value
+
+
+def _add_gauss_newton(J, g, h, c, grad, hess, scale):
+    jg = g @ J
+    grad += scale * jg
+    hess += J.T @ ((scale * h)[:, None] * J)
+    if c:
+        hess -= (scale * c) * np.outer(jg, jg)
 
 
 class Quadratic(Activation):
@@ -112,19 +131,18 @@ class Quadratic(Activation):
         self.w = None if weights is None else np.asarray(weights, dtype=float)
         if self.w is not None and np.any(self.w < 0):
             raise WBCError("activation weights must be >= 0")
+        self._ones: np.ndarray | None = None
 
     def value(self, r: np.ndarray) -> float:
         return 0.5 * float(r @ r) if self.w is None else 0.5 * float((self.w * r) @ r)
 
-    def derivatives(self, r, J, grad, hess, scale):
+    def local(self, r):
         if self.w is None:
-            grad += (scale * r) @ J
-            hess += scale * (J.T @ J)
-            return 0.5 * float(r @ r)
+            if self._ones is None or self._ones.shape != r.shape:
+                self._ones = np.ones(r.shape)
+            return 0.5 * float(r @ r), r, self._ones, 0.0
         wr = self.w * r
-        grad += (scale * wr) @ J
-        hess += J.T @ ((scale * self.w)[:, None] * J)
-        return 0.5 * float(wr @ r)
+        return 0.5 * float(wr @ r), wr, self.w, 0.0
 
 
 class SmoothAbs(Activation):
@@ -145,15 +163,33 @@ class SmoothAbs(Activation):
         wr2 = float(r @ r) if self.w is None else float((self.w * r) @ r)
         return np.sqrt(wr2 + self.p * self.p) - self.p
 
-    def derivatives(self, r, J, grad, hess, scale):
+    def local(self, r):
+        # a' = W r / s, a'' = W / s - (W r)(W r)^T / s³ = diag(w / s) - a' a'^T / s:
+        # positive definite for p > 0.
         wr = r if self.w is None else self.w * r
         s = np.sqrt(float(wr @ r) + self.p * self.p)
-        g = wr @ J  # J^T W r
-        grad += (scale / s) * g
-        WJ = J if self.w is None else self.w[:, None] * J
-        # Hessian W/s - (W r)(W r)^T / s³: positive definite for p > 0.
-        hess += (scale / s) * (J.T @ WJ) - (scale / s**3) * np.outer(g, g)
-        return s - self.p
+        w = np.ones(r.shape) if self.w is None else self.w
+        return s - self.p, wr / s, w / s, 1.0 / s
+
+
+class Barrier(Activation):
+    """``a(r) = 0.5 Σ_i w_i max(r_i, 0)²``: penalizes only positive residuals (``r <= 0`` wanted).
+
+    For inequality residuals such as `ContactWrenchResidual`.
+    """
+
+    def __init__(self, weights: np.ndarray | None = None) -> None:
+        self.w = None if weights is None else np.asarray(weights, dtype=float)
+
+    def value(self, r: np.ndarray) -> float:
+        e = np.maximum(r, 0.0)
+        return 0.5 * float(e @ e) if self.w is None else 0.5 * float((self.w * e) @ e)
+
+    def local(self, r):
+        active = (r > 0).astype(float)
+        w = active if self.w is None else self.w * active
+        e = w * r
+        return 0.5 * float(e @ r), e, w, 0.0
 
 
 # --------------------------------------------------------------------------- residuals
@@ -175,6 +211,13 @@ class Residual(abc.ABC):
     def init_jacobian(self, J: np.ndarray) -> None:
         """Write the constant part of the Jacobian once, when the buffer is created."""
         return None
+
+    def add_gauss_newton(self, J, g, h, c, grad, hess, scale) -> None:
+        """Add ``scale J^T g`` to grad and ``scale J^T (diag(h) - c g g^T) J`` to hess.
+
+        Residuals with a structured Jacobian override this for speed.
+        """
+        _add_gauss_newton(J, g, h, c, grad, hess, scale)
 
     @abc.abstractmethod
     def calc(self, kin: Kinematics, x: np.ndarray, u: np.ndarray | None, r: np.ndarray) -> None:
@@ -200,6 +243,8 @@ class StateResidual(Residual):
         self.nq, self.nv = state.nq, state.nv
         self.nr = state.ndx
         self.reference = _vec(reference, state.nx, "state reference")
+        # Only the free flyer has nq != nv: dDifference is then identity outside its base block.
+        self._structured = self.nq == self.nv + 1
 
     def span(self, nv, nu):
         return slice(0, 2 * nv)
@@ -209,10 +254,28 @@ class StateResidual(Residual):
 
     def init_jacobian(self, J):
         J[self.nv :, self.nv :] = np.eye(self.nv)
+        self._diag = np.arange(self.nr)
+        self._jg = np.zeros(self.nr)
 
     def jacobian(self, kin, x, u, J):
         nv, nq = self.nv, self.nq
         J[:nv, :nv] = pin.dDifference(self.state.model, self.reference[:nq], x[:nq], pin.ARG1)
+
+    def add_gauss_newton(self, J, g, h, c, grad, hess, scale):
+        if not self._structured:
+            return _add_gauss_newton(J, g, h, c, grad, hess, scale)
+        # Free flyer: J = blockdiag(Jb (6x6), I): only the base block is not diagonal.
+        Jb = J[:6, :6]
+        jg = self._jg
+        jg[:] = g
+        jg[:6] = g[:6] @ Jb
+        grad += scale * jg
+        hess[self._diag, self._diag] += scale * h
+        hess[:6, :6] += Jb.T @ ((scale * h[:6])[:, None] * Jb)
+        hess[:6, :6] -= np.diag(scale * h[:6])
+        if c:
+            hess -= (scale * c) * np.outer(jg, jg)
+        return None
 
 
 class ControlResidual(Residual):
@@ -230,9 +293,17 @@ class ControlResidual(Residual):
 
     def init_jacobian(self, J):
         J[:] = np.eye(self.nr)
+        self._diag = np.arange(self.nr)
 
     def jacobian(self, kin, x, u, J):
         pass
+
+    def add_gauss_newton(self, J, g, h, c, grad, hess, scale):
+        # J = I
+        grad += scale * g
+        hess[self._diag, self._diag] += scale * h
+        if c:
+            hess -= (scale * c) * np.outer(g, g)
 
 
 class JointVelocityResidual(Residual):
@@ -250,9 +321,17 @@ class JointVelocityResidual(Residual):
 
     def init_jacobian(self, J):
         J[:] = np.eye(self.nr)
+        self._diag = np.arange(self.nr)
 
     def jacobian(self, kin, x, u, J):
         pass
+
+    def add_gauss_newton(self, J, g, h, c, grad, hess, scale):
+        # J = I
+        grad += scale * g
+        hess[self._diag, self._diag] += scale * h
+        if c:
+            hess -= (scale * c) * np.outer(g, g)
 
 
 class CoMPositionResidual(Residual):
@@ -399,6 +478,61 @@ class FrameVerticalResidual(Residual):
         J[:] = -(R[:2] @ self._SKEW_EZ) @ Jw
 
 
+class ContactWrenchResidual(Residual):
+    """Inequalities ``r <= 0`` on a sole's contact wrench (force f, torque τ in the sole frame):
+
+    ``±f_x - μ f_z``, ``±f_y - μ f_z`` (friction pyramid), ``±τ_y - l f_z``,
+    ``±τ_x - w f_z`` (CoP inside the sole of half length ``l``, half width ``w``) and
+    ``-f_z`` (unilaterality); (9,). Zero when the sole is not in contact. Use with
+    `Barrier`. [N, N m]
+    """
+
+    nr = 9
+    need = Need.FORCES
+
+    def __init__(self, side, mu: float, half_length: float, half_width: float) -> None:
+        if not (mu > 0 and half_length > 0 and half_width > 0):
+            raise WBCError(
+                f"friction coefficient and sole half extents must be positive, got mu={mu!r}, "
+                f"{half_length!r} x {half_width!r} m"
+            )
+        self.side = side
+        A = np.zeros((9, 6))
+        for row, (i, s) in enumerate([(0, 1), (0, -1), (1, 1), (1, -1)]):
+            A[row, i], A[row, 2] = s, -mu
+        for row, (i, s, ext) in enumerate(
+            [(4, 1, half_length), (4, -1, half_length), (3, 1, half_width), (3, -1, half_width)],
+            start=4,
+        ):
+            A[row, i], A[row, 2] = s, -ext
+        A[8, 2] = -1.0
+        self.A = A
+
+    def span(self, nv, nu):
+        return slice(0, 2 * nv + nu)
+
+    def _rows(self, kin):
+        try:
+            i = kin.contact_sides.index(self.side)
+        except ValueError:
+            return None
+        return slice(6 * i, 6 * i + 6)
+
+    def calc(self, kin, x, u, r):
+        rows = self._rows(kin)
+        if rows is None:
+            r[:] = 0.0
+        else:
+            np.matmul(self.A, kin.forces[rows], out=r)
+
+    def jacobian(self, kin, x, u, J):
+        rows = self._rows(kin)
+        if rows is None:
+            J[:] = 0.0
+        else:
+            np.matmul(self.A, kin.dforces[rows], out=J)
+
+
 # --------------------------------------------------------------------------- terms and sums
 
 
@@ -417,15 +551,35 @@ class CostTerm:
 
 
 class CostData:
-    """Residual and Jacobian buffers of one cost model at one knot."""
+    """Residual and Jacobian buffers of one cost model at one knot.
+
+    Terms whose residual has its own (structured) `Residual.add_gauss_newton` keep a
+    private Jacobian; all others are stacked into one (nr_dense, nz) matrix so that the
+    Gauss-Newton products are one matrix product per knot instead of one per term.
+    """
 
     def __init__(self, terms: list[CostTerm], nv: int, nu: int) -> None:
-        self.r = [np.zeros(t.residual.nr) for t in terms]
+        nz = 2 * nv + nu
         self.spans = [t.residual.span(nv, nu) for t in terms]
-        self.J = [
-            np.zeros((t.residual.nr, s.stop - s.start))
-            for t, s in zip(terms, self.spans, strict=True)
+        self.structured = [
+            type(t.residual).add_gauss_newton is not Residual.add_gauss_newton for t in terms
         ]
+        n_dense = sum(t.residual.nr for t, st in zip(terms, self.structured, strict=True) if not st)
+        self.J_dense = np.zeros((n_dense, nz))
+        self.g_dense = np.zeros(n_dense)
+        self.h_dense = np.zeros(n_dense)
+        self.r, self.J, self.rows = [], [], []
+        row = 0
+        for t, sp, st in zip(terms, self.spans, self.structured, strict=True):
+            nr = t.residual.nr
+            self.r.append(np.zeros(nr))
+            if st:
+                self.J.append(np.zeros((nr, sp.stop - sp.start)))
+                self.rows.append(None)
+            else:
+                self.J.append(self.J_dense[row : row + nr, sp])
+                self.rows.append(slice(row, row + nr))
+                row += nr
         self.values = np.zeros(len(terms))
         for t, J in zip(terms, self.J, strict=True):
             t.residual.init_jacobian(J)
@@ -437,6 +591,7 @@ class CostModel:
     def __init__(self, terms: list[CostTerm] | tuple[CostTerm, ...] = ()) -> None:
         self.terms: list[CostTerm] = []
         self._index: dict[str, int] = {}
+        self._need, self._need_key = Need.NONE, ()
         for t in terms:
             self.add(t)
 
@@ -460,11 +615,15 @@ class CostModel:
 
     @property
     def need(self) -> Need:
-        need = Need.NONE
-        for t in self.terms:
-            if t.weight > 0:
-                need |= t.residual.need
-        return need
+        """What the active terms (weight > 0) need computed (cached on the active set)."""
+        key = tuple(t.weight > 0 for t in self.terms)
+        if key != self._need_key:
+            need = Need.NONE
+            for t, on in zip(self.terms, key, strict=True):
+                if on:
+                    need |= t.residual.need
+            self._need, self._need_key = need, key
+        return self._need
 
     def create_data(self, nv: int, nu: int) -> CostData:
         return CostData(self.terms, nv, nu)
@@ -486,14 +645,34 @@ class CostModel:
     ) -> float:
         """Add ``scale *`` gradient and Gauss-Newton Hessian to ``Lz``, ``Lzz``; return the cost."""
         total = 0.0
+        gd, hd, Jd = cd.g_dense, cd.h_dense, cd.J_dense
+        rank_one = []
         for i, t in enumerate(self.terms):
+            rows = cd.rows[i]
             if t.weight == 0:
                 cd.values[i] = 0.0
+                if rows is not None:
+                    gd[rows] = 0.0
+                    hd[rows] = 0.0
+                    Jd[rows] = 0.0
                 continue
             r, J, sp = cd.r[i], cd.J[i], cd.spans[i]
             t.residual.calc(kin, x, u, r)
             t.residual.jacobian(kin, x, u, J)
-            v = t.activation.derivatives(r, J, Lz[sp], Lzz[sp, sp], scale * t.weight)
+            v, g, h, c = t.activation.local(r)
+            w = scale * t.weight
+            if rows is None:
+                t.residual.add_gauss_newton(J, g, h, c, Lz[sp], Lzz[sp, sp], w)
+            else:
+                np.multiply(g, w, out=gd[rows])
+                np.multiply(h, w, out=hd[rows])
+                if c:
+                    rank_one.append((w * c, g @ J, sp))
             cd.values[i] = t.weight * v
             total += cd.values[i]
+        if Jd.shape[0]:
+            Lz += gd @ Jd
+            Lzz += Jd.T @ (hd[:, None] * Jd)
+            for coef, jg, sp in rank_one:
+                Lzz[sp, sp] -= coef * np.outer(jg, jg)
         return total

@@ -25,7 +25,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 import pinocchio as pin
 
-from ._costs import CostModel, Kinematics
+from ._costs import CostModel, Kinematics, Need
 from ._errors import WBCError
 from ._stage import StageData, StageModel
 from ._state import MultibodyState
@@ -262,6 +262,27 @@ class ContactStage(StageModel):
         self.contacts = contacts
         self.dynamics.workspace(contacts.sides)
 
+    def _store_forces(self, kin: Kinematics, derivatives) -> None:
+        """Copy the contact wrenches (and their derivatives in z) for wrench residuals."""
+        sides = self.contacts.sides
+        kin.contact_sides = sides
+        nc = 6 * len(sides)
+        if kin.forces.shape != (nc,):
+            kin.forces = np.zeros(nc)
+            kin.dforces = np.zeros((nc, kin.dforces.shape[1]))
+        if not nc:
+            return
+        ws = self.dynamics.workspace(sides)
+        if derivatives is None:
+            kin.forces[:] = ws.data.lambda_c
+            return
+        lam, l_q, l_v, l_tau = derivatives
+        nv = self.dynamics.nv
+        kin.forces[:] = lam
+        kin.dforces[:, :nv] = l_q
+        kin.dforces[:, nv : 2 * nv] = l_v
+        kin.dforces[:, 2 * nv :] = l_tau[:, 6:]
+
     def create_data(self) -> ContactStageData:
         return ContactStageData(self)
 
@@ -269,14 +290,19 @@ class ContactStage(StageModel):
         dyn = self.dynamics
         nq = dyn.nq
         q, v = x[:nq], x[nq:]
+        kin = dyn.kinematics
+        need = self.costs.need
         if not self.terminal:
             a = dyn.acceleration(q, v, u, self.contacts)
             vn = data.xnext[nq:]
             np.multiply(a, self.dt, out=vn)
             vn += v
             data.xnext[:nq] = pin.integrate(dyn.model, q, vn * self.dt)
-        kin = dyn.kinematics
-        kin.compute(q, v, self.costs.need, False)
+            if Need.FORCES in need:
+                self._store_forces(kin, None)
+        else:
+            kin.contact_sides = ()
+        kin.compute(q, v, need, False)
         data.cost = self.cost_scale * self.costs.calc(data.costs, kin, x, u)
         return data.cost
 
@@ -284,8 +310,13 @@ class ContactStage(StageModel):
         dyn = self.dynamics
         nq, nv, dt = dyn.nq, dyn.nv, self.dt
         q, v = x[:nq], x[nq:]
+        kin = dyn.kinematics
+        need = self.costs.need
+        kin.contact_sides = ()
         if not self.terminal:
-            a, a_q, a_v, a_tau, *_ = dyn.derivatives(q, v, u, self.contacts)
+            a, a_q, a_v, a_tau, lam, l_q, l_v, l_tau = dyn.derivatives(q, v, u, self.contacts)
+            if Need.FORCES in need:
+                self._store_forces(kin, (lam, l_q, l_v, l_tau))
             vn = data.xnext[nq:]
             np.multiply(a, dt, out=vn)
             vn += v
@@ -312,7 +343,6 @@ class ContactStage(StageModel):
                 Fq[:, :nv] += Jq
         data.Lz[:] = 0.0
         data.Lzz[:] = 0.0
-        kin = dyn.kinematics
-        kin.compute(q, v, self.costs.need, True)
+        kin.compute(q, v, need, True)
         value = self.costs.calc_diff(data.costs, kin, x, u, data.Lz, data.Lzz, self.cost_scale)
         data.cost = self.cost_scale * value

@@ -52,6 +52,10 @@ class SolverSettings:
         line_search: step lengths α tried in order.
         accept_ratio: accept a step when actual / expected decrease exceeds this.
         box_qp_iterations: iteration cap of the per-knot box QP.
+        refresh_gains: when the iteration budget ends right after an accepted step,
+            linearize once more so that the returned gains belong to the returned
+            trajectory. False saves one linearization and backward pass (the MPC
+            choice, as in Crocoddyl): the gains then come from the previous nominal.
     """
 
     max_iterations: int = 100
@@ -64,6 +68,7 @@ class SolverSettings:
     line_search: tuple[float, ...] = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.03125, 0.015625, 0.0078125)
     accept_ratio: float = 1e-4
     box_qp_iterations: int = 100
+    refresh_gains: bool = True
 
     def __post_init__(self) -> None:
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 0:
@@ -325,7 +330,11 @@ def solve(
     expected = np.inf
     iterations = 0
     need_linearization = True
-    while iterations < s.max_iterations:
+    if not np.isfinite(cost):
+        # The initial rollout diverged: there is no trajectory to linearize about.
+        status = Status.NO_DESCENT
+        need_linearization = False
+    while iterations < s.max_iterations and np.isfinite(cost):
         if time.perf_counter() - t_start > s.max_time:
             status = Status.TIME_LIMIT
             break
@@ -373,7 +382,7 @@ def solve(
         costs.append(cost)
     # The gains must belong to the returned trajectory: if it moved since the last
     # backward pass (budget ran out after an accepted step), refresh them.
-    if need_linearization and iterations > 0:
+    if need_linearization and iterations > 0 and s.refresh_gains:
         p.calc_diff(ws.xs, ws.us)
         dv = _backward(p, ws, mu, s)
         if dv is not None:
@@ -465,6 +474,12 @@ def _backward(
 
 
 def _forward(p: Problem, ws: _Workspace, alpha: float) -> float:
+    # A rejected trial may diverge (overflow, NaN): it is detected and discarded.
+    with np.errstate(all="ignore"):
+        return _forward_unguarded(p, ws, alpha)
+
+
+def _forward_unguarded(p: Problem, ws: _Workspace, alpha: float) -> float:
     """Roll out ``u = ū + α k + K (x ⊖ x̄)`` (clamped) into ws.xs_try, ws.us_try; return cost."""
     xs, us, xt, ut = ws.xs, ws.us, ws.xs_try, ws.us_try
     dx = ws.dx

@@ -1,0 +1,106 @@
+"""The paper's whole-body cost on a contact schedule: double support, left stance, double."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import robots
+import wbc
+from robots import Side
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return robots.load("g1")
+
+
+def test_whole_body_stage_derivatives_single_stance(robot):
+    """Every paper term (and the wrench penalty, active) in one stage, against FD."""
+    dyn = wbc.MultibodyDynamics(robot)
+    weights = wbc.WholeBodyWeights(wrench=1.0, state=0.1, control=1e-3, friction=0.05)
+    stage = wbc.ContactStage(
+        dyn,
+        wbc.whole_body_costs(dyn, weights),
+        wbc.ContactSet.at(robot, robot.q_standing, [Side.LEFT]),
+        dt=0.01,
+    )
+    rng = np.random.default_rng(5)
+    st = dyn.state
+    x = st.integrate(
+        np.concatenate([robot.q_standing, np.zeros(robot.nv)]), 0.05 * rng.standard_normal(st.ndx)
+    )
+    u = dyn.quasi_static(x, stage.contacts) + rng.standard_normal(dyn.nu)
+    data = stage.create_data()
+    stage.calc_diff(data, x, u)
+    kin = dyn.kinematics
+    assert kin.contact_sides == (Side.LEFT,)
+    assert data.costs.values[stage.costs.terms.index(stage.costs["left_wrench"])] > 0
+    d2 = stage.create_data()
+    h = 1e-6
+    nz = st.ndx + dyn.nu
+    g = np.zeros(nz)
+    for i in range(nz):
+        if i < st.ndx:
+            e = np.zeros(st.ndx)
+            e[i] = h
+            cp, cm = stage.calc(d2, st.integrate(x, e), u), stage.calc(d2, st.integrate(x, -e), u)
+        else:
+            du = np.zeros(dyn.nu)
+            du[i - st.ndx] = h
+            cp, cm = stage.calc(d2, x, u + du), stage.calc(d2, x, u - du)
+        g[i] = (cp - cm) / (2 * h)
+    np.testing.assert_allclose(data.Lz, g, atol=1e-5 * max(1.0, np.abs(g).max()))
+    assert np.linalg.eigvalsh(data.Lzz).min() > -1e-8
+
+
+def test_contact_schedule_swing_foot_tracking(robot):
+    dyn = wbc.MultibodyDynamics(robot)
+    horizon = 20
+    both = wbc.ContactSet.at(robot, robot.q_standing, [Side.LEFT, Side.RIGHT])
+    left = wbc.ContactSet.at(robot, robot.q_standing, [Side.LEFT])
+    schedule = [both if t < 4 or t >= 16 else left for t in range(horizon)]
+    weights = wbc.WholeBodyWeights()
+    running = [
+        wbc.ContactStage(dyn, wbc.whole_body_costs(dyn, weights), c, dt=0.01) for c in schedule
+    ]
+    terminal = wbc.ContactStage(
+        dyn, wbc.whole_body_costs(dyn, weights, terminal=True), both, terminal=True
+    )
+    x0 = np.concatenate([robot.q_standing, np.zeros(robot.nv)])
+    problem = wbc.Problem(x0, running, terminal)
+    right0 = robot.sole_placements(robot.q_standing)[Side.RIGHT].translation
+    com0 = robot.com(robot.q_standing)
+    for t, stage in enumerate([*running, terminal]):
+        lift = 0.03 * np.sin(np.pi * (t - 4) / 12) if 4 <= t < 16 else 0.0
+        wbc.set_references(
+            stage.costs,
+            com=np.add(com0, [0.0, 0.02, 0.0]),
+            foot_positions={Side.RIGHT: np.add(right0, [0.0, 0.0, lift])},
+        )
+    us0 = np.array([dyn.quasi_static(x0, c) for c in schedule])
+    res = wbc.solve(problem, us_init=us0, settings=wbc.SolverSettings(max_iterations=15))
+    assert res.cost < 0.4 * res.costs[0]
+    assert np.all(res.us >= res.u_lower) and np.all(res.us <= res.u_upper)
+    kin = dyn.kinematics.data
+    import pinocchio as pin
+
+    pin.framesForwardKinematics(robot.model, kin, res.xs[10, : robot.nq])
+    z_swing = kin.oMf[robot.feet[1].frame_id].translation[2]
+    assert 0.015 < z_swing < 0.045  # reference at knot 10: 0.03 * sin(pi/2) = 3 cm
+    # Changing the schedule or a weight in place needs no rebuild.
+    running[5].set_contacts(both)
+    running[0].costs["torque"].weight = 0.0
+    res2 = wbc.solve(problem, wbc.shift(res), settings=wbc.SolverSettings(max_iterations=1))
+    assert np.isfinite(res2.cost) and res2.iterations == 1
+
+
+def test_weights_are_validated():
+    with pytest.raises(wbc.WBCError, match="com_velocity"):
+        wbc.WholeBodyWeights(com_velocity=-1.0)
+    with pytest.raises(wbc.WBCError, match="friction"):
+        wbc.WholeBodyWeights(friction=0.0)
+    w = dataclasses.replace(wbc.WholeBodyWeights(), com=5.0)
+    assert w.com == 5.0
