@@ -1,0 +1,111 @@
+"""``robustwalk tune SCENARIO``: a Bayesian-optimization run of the planner weights."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "tune",
+        help="tune the planner weights of a scenario by Bayesian optimization",
+        description="Tune the planner weights of SCENARIO (a preset name, see `robustwalk "
+        "scenarios`, or a TOML file). Every finished evaluation is committed to "
+        "DIR/run.sqlite; a killed run continues with --resume.",
+    )
+    p.add_argument("scenario", metavar="SCENARIO", help="a preset name or a scenario TOML file")
+    p.add_argument("--calls", type=_positive_int, help="evaluations in all (default: scenario's)")
+    p.add_argument(
+        "--workers", type=_positive_int, default=1, help="parallel evaluations (default 1)"
+    )
+    p.add_argument("--out", type=Path, required=True, help="the run directory")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument(
+        "--dask",
+        metavar="ADDR",
+        help="run evaluations on a Dask scheduler at ADDR, or 'local' for a local cluster",
+    )
+    p.add_argument(
+        "--initial-points",
+        type=_positive_int,
+        help="evaluations before the GP model is used (default: scenario's)",
+    )
+    p.add_argument("--seed", type=_seed, help="run seed (default: scenario's)")
+    p.add_argument("--no-report", action="store_true", help="do not write the report")
+    p.add_argument("--no-replay", action="store_true", help="report without the HTML replay")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ._optimize import load_run, optimize
+    from ._scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    bar = None
+
+    def progress(p) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(
+                total=p.total,
+                initial=p.done - 1,
+                unit="call",
+                disable=None,
+                file=sys.stderr,
+                desc=scenario.name,
+            )
+        bar.total = max(bar.total, p.total)
+        bar.update(1)
+        bar.set_postfix(best=f"{p.best_cost:.4g}", last=f"{p.last.cost:.4g}")
+
+    try:
+        result = optimize(
+            scenario,
+            out=args.out,
+            calls=args.calls,
+            initial_points=args.initial_points,
+            workers=args.workers,
+            seed=args.seed,
+            resume=args.resume,
+            dask=args.dask,
+            callback=progress,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    if result is None:  # pragma: no cover
+        result = load_run(args.out)
+    weights = ", ".join(f"{k} = {v:.4g}" for k, v in result.best_weights.items())
+    print(f"best cost {result.best_cost:.6g} at call {result.best_call} ({weights})")
+    print(f"{len(result.history)} evaluations in {result.run_dir}")
+    if not args.no_report:
+        from ._cmd_report import format_summary
+        from ._report import write_report
+
+        summary = write_report(result.run_dir, replay=not args.no_replay)
+        print(format_summary(summary).splitlines()[-1])
+    return 0

@@ -1,0 +1,360 @@
+"""`optimize`: Bayesian optimization of a scenario's planner weights, as a run directory.
+
+The loop (paper Algorithm 1, in batches of K = workers points):
+
+1. batch 0 is the start point δ₀ (plus K − 1 proposals); later batches are K proposals
+   of the optimizer (constant liar);
+2. the batch is recorded as pending in the run's database, then evaluated in parallel;
+3. each finished evaluation is committed (and its episode trace saved) as it arrives;
+4. once the whole batch is in, the optimizer is told, in proposal order.
+
+Evaluation ``call`` runs with seed `evaluation_seed`(run seed, call). So the same seed
+gives the same history whatever executor runs it, and a resumed run replays the
+optimizer on its stored batches (asking and telling in the same order) and carries on
+exactly where the killed one was, re-running only what had not finished.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import logging
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._bo import BayesianOptimizer
+from ._errors import TuneError
+from ._executors import EvaluationPool, PendingEvaluation, run_batch
+from ._objective import Evaluation, Objective, evaluation_seed, make_objective
+from ._scenario import ControllerKind, ObjectiveKind, Scenario, scenario_from_dict
+from ._store import DB_NAME, Record, RunStore
+from ._walk import mpc_available
+
+__all__ = ["OptimizeResult", "Progress", "load_run", "optimize"]
+
+_log = logging.getLogger(__name__)
+
+EPISODES_DIR = "episodes"
+_FORMAT = 1
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Progress:
+    """What a progress callback gets after each finished evaluation."""
+
+    done: int
+    total: int
+    best_cost: float
+    last: Record
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class OptimizeResult:
+    """A tuning run's outcome.
+
+    Attributes:
+        run_dir: the run directory.
+        scenario: the scenario tuned.
+        seed: the run seed.
+        best_weights: the tuned weights of the cheapest evaluation {name: value}.
+        best_cost: its J.
+        best_call: its call index.
+        history: every finished evaluation, by call index.
+    """
+
+    run_dir: Path
+    scenario: Scenario
+    seed: int
+    best_weights: dict[str, float]
+    best_cost: float
+    best_call: int
+    history: tuple[Record, ...]
+
+    @property
+    def costs(self) -> np.ndarray:
+        """J per call, shape (n,)."""
+        return np.array([r.cost for r in self.history], dtype=float)
+
+    @property
+    def best_so_far(self) -> np.ndarray:
+        """Running minimum of J per call, shape (n,)."""
+        return np.minimum.accumulate(self.costs) if self.history else np.zeros(0)
+
+    def start_record(self) -> Record | None:
+        return next((r for r in self.history if r.call == 0), None)
+
+    def best_record(self) -> Record:
+        return next(r for r in self.history if r.call == self.best_call)
+
+
+def optimize(
+    scenario: Scenario | None = None,
+    *,
+    out: str | Path | None = None,
+    calls: int | None = None,
+    initial_points: int | None = None,
+    workers: int = 1,
+    seed: int | None = None,
+    resume: bool = False,
+    dask: str | None = None,
+    executor: cf.Executor | None = None,
+    objective: Objective | None = None,
+    callback: Callable[[Progress], None] | None = None,
+) -> OptimizeResult:
+    """Tune the scenario's weights by Bayesian optimization; every evaluation is kept in ``out``.
+
+    Args:
+        scenario: what to tune; with ``resume`` it may be None (taken from the run) and must
+            otherwise equal the run's.
+        out: the run directory; must not exist (or be empty) unless ``resume``. None: a new
+            temporary directory.
+        calls: total number of evaluations, the start point included (default
+            ``scenario.calls``). A resumed run may raise it.
+        initial_points: evaluations before the GP model is used (default
+            ``scenario.initial_points``; a resumed run keeps its own).
+        workers: evaluations run in parallel (the optimizer's batch size).
+        seed: run seed (default ``scenario.seed``; a resumed run keeps its own).
+        resume: continue the run in ``out``.
+        dask: a Dask scheduler address, or ``"local"`` for a local cluster of ``workers``.
+        executor: run evaluations on this `concurrent.futures.Executor` instead.
+        objective: score points with this (default: `make_objective(scenario)`).
+        callback: called with a `Progress` after each finished evaluation.
+
+    Returns:
+        The best weights and cost and the full history.
+
+    Raises:
+        TuneError: a bad run directory or option (nothing is written then).
+    """
+    if workers < 1:
+        raise TuneError(f"workers must be >= 1, got {workers}")
+    if calls is not None and calls < 1:
+        raise TuneError(f"calls must be >= 1, got {calls}")
+    if initial_points is not None and initial_points < 1:
+        raise TuneError(f"initial_points must be >= 1, got {initial_points}")
+    run_dir = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="robustwalk-tune-"))
+    store, scenario, run_seed, n_initial = _open_run(
+        run_dir, scenario, resume=resume, seed=seed, initial_points=initial_points
+    )
+    try:
+        total = calls if calls is not None else scenario.calls
+        store.set_meta({"calls": max(total, store.meta().get("calls", 0))})
+        if objective is None:
+            objective = make_objective(scenario, seed=run_seed, run_dir=run_dir)
+        with EvaluationPool(workers=workers, dask=dask, executor=executor) as pool:
+            _log.info("tuning %s in %s on %s", scenario.name, run_dir, pool.description)
+            _loop(
+                store,
+                pool,
+                objective,
+                scenario,
+                run_dir,
+                seed=run_seed,
+                initial_points=n_initial,
+                total=total,
+                workers=workers,
+                callback=callback,
+            )
+        return _result(run_dir, store, scenario, run_seed)
+    finally:
+        store.close()
+
+
+def _open_run(
+    run_dir: Path,
+    scenario: Scenario | None,
+    *,
+    resume: bool,
+    seed: int | None,
+    initial_points: int | None,
+) -> tuple[RunStore, Scenario, int, int]:
+    db = run_dir / DB_NAME
+    if resume:
+        if not db.is_file():
+            raise TuneError(f"cannot resume {run_dir}: no {DB_NAME} there (not a run directory)")
+        store = RunStore(db, create=False)
+        meta = store.meta()
+        stored = scenario_from_dict(meta["scenario"], source=f"{run_dir}/{DB_NAME}")
+        if scenario is not None and scenario.to_dict() != stored.to_dict():
+            store.close()
+            raise TuneError(
+                f"{run_dir} was started with scenario {stored.name!r} and other settings; "
+                "resume it with the same scenario, or start a new run with another --out"
+            )
+        run_seed = int(meta["seed"])
+        if seed is not None and seed != run_seed:
+            _log.warning("resuming with the run's seed %d, not %d", run_seed, seed)
+        n_initial = int(meta["initial_points"])
+        return store, stored, run_seed, n_initial
+    if scenario is None:
+        raise TuneError("optimize needs a scenario (or resume=True with an existing run)")
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        raise TuneError(
+            f"run directory {run_dir} exists and is not empty; pass --resume to continue "
+            "it, or choose another --out"
+        )
+    check_runnable(scenario)
+    run_seed = scenario.seed if seed is None else int(seed)
+    if run_seed < 0:
+        raise TuneError(f"seed must be >= 0, got {run_seed}")
+    n_initial = scenario.initial_points if initial_points is None else int(initial_points)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    store = RunStore(db, create=True)
+    from robots import __version__
+
+    store.set_meta(
+        {
+            "format": _FORMAT,
+            "version": __version__,
+            "scenario": scenario.to_dict(),
+            "seed": run_seed,
+            "initial_points": n_initial,
+            "created": time.time(),
+        }
+    )
+    return store, scenario, run_seed, n_initial
+
+
+def check_runnable(scenario: Scenario) -> None:
+    """Fail early, before a run directory exists, if the scenario cannot be evaluated."""
+    if scenario.objective.kind is not ObjectiveKind.WALK:
+        return
+    scenario.make_gait()
+    if scenario.controller is ControllerKind.MPC and not mpc_available():
+        raise TuneError(
+            f"scenario {scenario.name!r} walks with the MPC, but wbc.MPC is not available "
+            'in this build; set controller = "pd" to run it with the standing PD baseline'
+        )
+
+
+def _loop(
+    store: RunStore,
+    pool: EvaluationPool,
+    objective: Objective,
+    scenario: Scenario,
+    run_dir: Path,
+    *,
+    seed: int,
+    initial_points: int,
+    total: int,
+    workers: int,
+    callback: Callable[[Progress], None] | None,
+) -> None:
+    bo = BayesianOptimizer(scenario.weights, initial_points=initial_points, seed=seed)
+    by_batch: dict[int, list[Record]] = {}
+    for r in store.records():
+        by_batch.setdefault(r.batch, []).append(r)
+    done = {r.call: r for rs in by_batch.values() for r in rs if r.finished}
+    best = min((r.cost for r in done.values()), default=float("inf"))
+    next_call, batch = 0, 0
+    while next_call < total or batch in by_batch:
+        stored = by_batch.get(batch)
+        n = len(stored) if stored else min(workers, total - next_call)
+        if batch == 0:
+            points = [scenario.weights.start_point(), *bo.ask(n - 1)]
+        else:
+            points = bo.ask(n)
+        calls = list(range(next_call, next_call + n))
+        if stored:
+            stored = sorted(stored, key=lambda r: r.call)
+            if [r.call for r in stored] != calls:
+                raise TuneError(f"{store.path}: batch {batch} has calls {[r.call for r in stored]}")
+            for r, p in zip(stored, points, strict=True):
+                if any(abs(r.weights[k] - p[k]) > 1e-6 * (1 + abs(p[k])) for k in p):
+                    _log.warning(
+                        "call %d: replayed proposal %s differs from the stored %s; "
+                        "using the stored one",
+                        r.call,
+                        p,
+                        r.weights,
+                    )
+            points = [dict(r.weights) for r in stored]
+        else:
+            store.propose(
+                batch,
+                [(c, p, evaluation_seed(seed, c)) for c, p in zip(calls, points, strict=True)],
+            )
+        todo = [
+            PendingEvaluation(call=c, weights=p, seed=evaluation_seed(seed, c))
+            for c, p in zip(calls, points, strict=True)
+            if c not in done
+        ]
+        if todo:
+
+            def finished(it: PendingEvaluation, ev: Evaluation, attempts: int) -> None:
+                nonlocal best
+                episode = _save_trace(run_dir, it.call, ev)
+                store.finish(it.call, ev, attempts=attempts, episode=episode)
+                record = next(r for r in store.records() if r.call == it.call)
+                done[it.call] = record
+                best = min(best, ev.cost)
+                if callback is not None:
+                    callback(
+                        Progress(
+                            done=len(done), total=max(total, len(done)), best_cost=best, last=record
+                        )
+                    )
+
+            def died(it: PendingEvaluation, attempt: int, message: str) -> None:
+                _log.warning("call %d: worker died (attempt %d): %s", it.call, attempt, message)
+                store.log_event(it.call, attempt, "worker-died", message)
+
+            run_batch(pool, objective, todo, on_finished=finished, on_worker_death=died)
+        bo.tell(points, [done[c].cost for c in calls])
+        next_call += n
+        batch += 1
+
+
+def _save_trace(run_dir: Path, call: int, evaluation: Evaluation) -> str | None:
+    """Write the evaluation's trace atomically (before its row is committed)."""
+    if not evaluation.trace:
+        return None
+    rel = f"{EPISODES_DIR}/{call:04d}.npz"
+    path = run_dir / rel
+    path.parent.mkdir(exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **{k: np.asarray(v) for k, v in evaluation.trace.items()})
+    os.replace(tmp, path)
+    return rel
+
+
+def _result(run_dir: Path, store: RunStore, scenario: Scenario, seed: int) -> OptimizeResult:
+    history = tuple(r for r in store.records() if r.finished)
+    if not history:
+        raise TuneError(f"{run_dir}: no finished evaluation")
+    best = min(history, key=lambda r: (r.cost, r.call))
+    return OptimizeResult(
+        run_dir=run_dir,
+        scenario=scenario,
+        seed=seed,
+        best_weights=dict(best.weights),
+        best_cost=float(best.cost),
+        best_call=best.call,
+        history=history,
+    )
+
+
+def load_run(run_dir: str | Path) -> OptimizeResult:
+    """The `OptimizeResult` of a run directory (finished or not), read from its database."""
+    run_dir = Path(run_dir)
+    db = run_dir / DB_NAME
+    if not db.is_file():
+        raise TuneError(f"{run_dir} is not a run directory (no {DB_NAME})")
+    with RunStore(db, create=False) as store:
+        meta = store.meta()
+        if "scenario" not in meta:
+            raise TuneError(f"{db} has no scenario: the run never started")
+        scenario = scenario_from_dict(meta["scenario"], source=str(db))
+        return _result(run_dir, store, scenario, int(meta["seed"]))
+
+
+def run_info(run_dir: str | Path) -> dict[str, Any]:
+    """The stored meta data and worker-death events of a run."""
+    with RunStore(Path(run_dir) / DB_NAME, create=False) as store:
+        return {"meta": store.meta(), "events": store.events()}

@@ -1,0 +1,121 @@
+"""The paper's scenarios (section IV) as named presets.
+
+Scenario 1 shows how fixed weights trade robustness for performance; as tuning presets
+its three cases start from the weights the paper shows failing (β = γ = 0, and
+β = 70, γ = 0 on the slippery floor) so a run shows the way out. Scenarios 2 and 3
+tune (β, γ) with α = 1, and the six per-axis weights, from β = γ = 1000.
+"""
+
+from __future__ import annotations
+
+from ._scenario import PushSpec, Scenario, WeightSpace
+
+__all__ = ["PRESETS", "preset_names"]
+
+#: The paper's walk: step in place, walk at v_des = 1 m/s from 2 s to 8 s, step in place.
+PAPER_GAIT: dict[str, float] = {
+    "velocity": 1.0,
+    "t_start_walk": 2.0,
+    "t_stop_walk": 8.0,
+    "duration": 10.0,
+}
+_DURATION = 10.0  # [s]
+
+#: Scenario 1 case (b): a lateral 60 N push from 4.9 s to 5.1 s.
+S1_PUSH = (PushSpec(force=(0.0, 60.0, 0.0), start=4.9, duration=0.2),)
+#: Scenario 2: forward 50 N + sideways 75 N at 3.1 s, sideways 65 N + backward 75 N at 6.1 s.
+S2_PUSHES = (
+    PushSpec(force=(50.0, 75.0, 0.0), start=3.1, duration=0.2),
+    PushSpec(force=(-75.0, -65.0, 0.0), start=6.1, duration=0.2),
+)
+
+
+def _two(start_beta: float = 1000.0, start_gamma: float = 1000.0) -> WeightSpace:
+    return WeightSpace(
+        tuned=("beta", "gamma"),
+        start={"beta": start_beta, "gamma": start_gamma},
+        fixed={"alpha": 1.0},
+    )
+
+
+def _six() -> WeightSpace:
+    names = tuple(f"{w}_{a}" for w in ("alpha", "beta", "gamma") for a in ("x", "y"))
+    return WeightSpace(tuned=names)
+
+
+def _scenario(name: str, description: str, weights: WeightSpace, **kwargs) -> Scenario:
+    return Scenario(
+        name=name,
+        description=description,
+        gait=dict(PAPER_GAIT),
+        duration=_DURATION,
+        weights=weights,
+        **kwargs,
+    )
+
+
+def _build() -> dict[str, Scenario]:
+    presets = [
+        _scenario(
+            "s1-nominal",
+            "paper scenario 1(a): no disturbance, start at beta = gamma = 0 (tracks well)",
+            _two(0.0, 0.0),
+        ),
+        _scenario(
+            "s1-push",
+            "paper scenario 1(b): lateral 60 N push at 4.9 s for 0.2 s, start at "
+            "beta = gamma = 0 (falls; the paper walks with beta = 70)",
+            _two(0.0, 0.0),
+            pushes=S1_PUSH,
+        ),
+        _scenario(
+            "s1-slip",
+            "paper scenario 1(c): friction 0.15 with the planner at 0.4, start at "
+            "beta = 70, gamma = 0 (slips; the paper walks with gamma = 30)",
+            _two(70.0, 0.0),
+            friction=0.15,
+        ),
+    ]
+    cases = [
+        ("nominal", "no disturbance", {}),
+        (
+            "push",
+            "pushes forward 50 N + sideways 75 N at 3.1 s, sideways 65 N + backward 75 N "
+            "at 6.1 s (0.2 s each)",
+            {"pushes": S2_PUSHES},
+        ),
+        ("slip", "friction 0.1 with the planner at 0.4", {"friction": 0.1}),
+        (
+            "push-slip",
+            "the two pushes of s2-push on friction 0.15 (planner at 0.4)",
+            {"pushes": S2_PUSHES, "friction": 0.15},
+        ),
+    ]
+    for case, text, kwargs in cases:
+        presets.append(
+            _scenario(
+                f"s2-{case}",
+                f"paper scenario 2: tune beta, gamma (alpha = 1) from 1000, 1000; {text}",
+                _two(),
+                **kwargs,
+            )
+        )
+    for case, text, kwargs in cases:
+        presets.append(
+            _scenario(
+                f"s3-{case}",
+                "paper scenario 3: tune the six per-axis weights (1 <= alpha <= 100, "
+                f"0 <= beta, gamma <= 1000); {text}",
+                _six(),
+                **kwargs,
+            )
+        )
+    return {s.name: s for s in presets}
+
+
+#: Every preset by name, in the order `robustwalk scenarios` lists them.
+PRESETS: dict[str, Scenario] = _build()
+
+
+def preset_names() -> tuple[str, ...]:
+    return tuple(PRESETS)

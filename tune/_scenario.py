@@ -1,0 +1,733 @@
+"""The `Scenario`: what one tuning run simulates, which weights it tunes, how it scores.
+
+A scenario is built in Python or loaded from a TOML file (`load_scenario`), and every
+value is validated where it enters: unknown keys, wrong types, negative durations and
+bounds that exclude the start point raise `TuneError` with the path of the bad field
+(``pushes[1].duration: must be > 0, got -0.2``).
+
+TOML layout (every key optional except ``name`` and ``duration``)::
+
+    name = "my-push"
+    description = "one line"
+    robot = "g1"
+    duration = 9.0            # [s]
+    friction = 1.0            # ground friction coefficient in the simulator
+    backend = "pybullet"      # or "mujoco"
+    controller = "mpc"        # or "pd" (stand still: a baseline and a test hook)
+    mu_max = 0.4              # friction coefficient the planner assumes
+    lambda = 1000.0           # fall penalty weight λ of J
+    fall_threshold = 0.1      # [m]
+    seed = 0
+    calls = 30
+    initial_points = 10
+    timeout = 1800.0          # [s] wall time allowed to one evaluation
+
+    [gait]                    # passed to planner.Gait(**gait)
+    [controller_settings]     # passed to the controller's settings
+    [[pushes]]
+    force = [50.0, 75.0, 0.0] # [N], world frame
+    start = 3.1               # [s]
+    duration = 0.2            # [s]
+    link = "torso_link"       # optional, default: the robot's torso
+
+    [weights]
+    tuned = ["beta", "gamma"]
+    bounds = { beta = [0, 1000], gamma = [0, 1000] }
+    start = { beta = 1000, gamma = 1000 }
+    fixed = { alpha = 1 }
+
+    [objective]               # test and benchmark hook: "walk" (default) or "quadratic"
+    kind = "quadratic"
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import enum
+import json
+import math
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from ._errors import TuneError
+
+__all__ = [
+    "AXES",
+    "WEIGHT_NAMES",
+    "ControllerKind",
+    "ObjectiveKind",
+    "ObjectiveSpec",
+    "PushSpec",
+    "Scenario",
+    "Simulator",
+    "WeightSpace",
+    "load_scenario",
+    "scenario_from_dict",
+    "scenario_to_toml",
+]
+
+#: The planner's three weights (paper eq. 1) and its two horizontal axes.
+WEIGHT_NAMES: tuple[str, ...] = ("alpha", "beta", "gamma")
+AXES: tuple[str, ...] = ("x", "y")
+#: Bounds and start of the paper (section IV): 1 ≤ α ≤ 100, 0 ≤ β, γ ≤ 1000, start β = γ = 1000.
+DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
+    "alpha": (1.0, 100.0),
+    "beta": (0.0, 1000.0),
+    "gamma": (0.0, 1000.0),
+}
+DEFAULT_START: dict[str, float] = {"alpha": 1.0, "beta": 1000.0, "gamma": 1000.0}
+#: Value of a weight neither tuned nor fixed: the velocity-tracking-only plan.
+DEFAULT_FIXED: dict[str, float] = {"alpha": 1.0, "beta": 0.0, "gamma": 0.0}
+
+
+class Simulator(enum.Enum):
+    """Which `sim` backend runs the episodes."""
+
+    PYBULLET = "pybullet"
+    MUJOCO = "mujoco"
+
+
+class ControllerKind(enum.Enum):
+    """The closed loop's controller: the walking MPC, or joint PD standing still."""
+
+    MPC = "mpc"
+    PD = "pd"
+
+
+class ObjectiveKind(enum.Enum):
+    """What an evaluation computes: J(δ) of a simulated walk, or a cheap known function."""
+
+    WALK = "walk"
+    QUADRATIC = "quadratic"
+
+
+class _FieldError(TuneError):
+    """A `TuneError` about one field; parsers prefix the path of the enclosing table."""
+
+    def __init__(self, path: str, message: str) -> None:
+        super().__init__(f"{path}: {message}")
+        self.path = path
+        self.message = message
+
+    def under(self, prefix: str) -> _FieldError:
+        if not self.path:
+            return _FieldError(prefix, self.message)
+        sep = "" if self.path.startswith("[") else "."
+        return _FieldError(f"{prefix}{sep}{self.path}", self.message)
+
+
+def _number(value: Any, path: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _FieldError(path, f"expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise _FieldError(path, f"must be finite, got {value!r}")
+    return float(value)
+
+
+def _integer(value: Any, path: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _FieldError(path, f"expected an integer, got {value!r}")
+    return int(value)
+
+
+def _string(value: Any, path: str) -> str:
+    if not isinstance(value, str):
+        raise _FieldError(path, f"expected a string, got {value!r}")
+    return value
+
+
+def _boolean(value: Any, path: str) -> bool:
+    if not isinstance(value, bool):
+        raise _FieldError(path, f"expected true or false, got {value!r}")
+    return value
+
+
+def _table(value: Any, path: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise _FieldError(path, f"expected a table, got {value!r}")
+    return value
+
+
+def _enum(cls: type[enum.Enum], value: Any, path: str) -> Any:
+    if isinstance(value, cls):
+        return value
+    valid = ", ".join(repr(m.value) for m in cls)
+    try:
+        return cls(value)
+    except ValueError:
+        raise _FieldError(path, f"unknown value {value!r}; valid: {valid}") from None
+
+
+def _check_keys(table: Mapping[str, Any], valid: Sequence[str], path: str) -> None:
+    for key in table:
+        if key not in valid:
+            close = difflib.get_close_matches(str(key), valid, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            where = f"{path}." if path else ""
+            raise _FieldError(f"{where}{key}", f"unknown key{hint}; valid keys: {', '.join(valid)}")
+
+
+def _positive(value: float, path: str) -> float:
+    if not value > 0:
+        raise _FieldError(path, f"must be > 0, got {value:g}")
+    return value
+
+
+def _nonnegative(value: float, path: str) -> float:
+    if not value >= 0:
+        raise _FieldError(path, f"must be >= 0, got {value:g}")
+    return value
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class PushSpec:
+    """One external push on the robot.
+
+    Attributes:
+        force: force vector in the world frame, shape (3,). [N]
+        start: time the push begins. [s]
+        duration: how long it lasts. [s]
+        link: the link pushed (at its origin); None = the robot's torso.
+    """
+
+    force: tuple[float, float, float]  # [N], world frame
+    start: float  # [s]
+    duration: float  # [s]
+    link: str | None = None
+
+    def __post_init__(self) -> None:
+        force = self.force
+        if isinstance(force, str) or not isinstance(force, Sequence) or len(force) != 3:
+            raise _FieldError("force", f"expected 3 numbers [fx, fy, fz], got {force!r}")
+        object.__setattr__(
+            self, "force", tuple(_number(f, f"force[{i}]") for i, f in enumerate(force))
+        )
+        _nonnegative(_number(self.start, "start"), "start")
+        _positive(_number(self.duration, "duration"), "duration")
+        object.__setattr__(self, "start", float(self.start))
+        object.__setattr__(self, "duration", float(self.duration))
+        if self.link is not None:
+            _string(self.link, "link")
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "force": list(self.force),
+            "start": self.start,
+            "duration": self.duration,
+        }
+        if self.link is not None:
+            d["link"] = self.link
+        return d
+
+
+def _weight_names() -> tuple[str, ...]:
+    return WEIGHT_NAMES + tuple(f"{w}_{a}" for w in WEIGHT_NAMES for a in AXES)
+
+
+def _base(name: str) -> str:
+    return name.split("_")[0]
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class WeightSpace:
+    """The planner weights δ: which are tuned (bounds, start point) and the fixed rest.
+
+    A weight is named ``alpha``, ``beta``, ``gamma`` (the same value on both axes) or
+    per axis ``alpha_x``, ``alpha_y``, ... (paper scenario 3). Each of the three
+    weights must be given either whole or per axis, not both; a weight neither tuned nor
+    fixed takes `DEFAULT_FIXED` (α = 1, β = γ = 0). Bounds default to the paper's
+    (`DEFAULT_BOUNDS`), the start point to β = γ = 1000, α = 1.
+
+    Attributes:
+        tuned: names of the tuned weights, in the order of the optimizer's dimensions.
+        bounds: (low, high) per tuned weight; defaults filled in.
+        start: start value per tuned weight; defaults filled in.
+        fixed: values of weights that are not tuned.
+    """
+
+    tuned: tuple[str, ...]
+    bounds: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
+    start: dict[str, float] = dataclasses.field(default_factory=dict)
+    fixed: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        valid = _weight_names()
+        if isinstance(self.tuned, str) or not isinstance(self.tuned, Sequence):
+            raise _FieldError("weights.tuned", f"expected a list of names, got {self.tuned!r}")
+        tuned = tuple(_string(n, f"weights.tuned[{i}]") for i, n in enumerate(self.tuned))
+        if not tuned:
+            raise _FieldError("weights.tuned", "must name at least one weight")
+        for i, name in enumerate(tuned):
+            if name not in valid:
+                raise _FieldError(
+                    f"weights.tuned[{i}]", f"unknown weight {name!r}; valid: {', '.join(valid)}"
+                )
+            if tuned.index(name) != i:
+                raise _FieldError(f"weights.tuned[{i}]", f"{name!r} is listed twice")
+        for what, table in (("bounds", self.bounds), ("start", self.start)):
+            _table(table, f"weights.{what}")
+            for key in table:
+                if key not in tuned:
+                    raise _FieldError(
+                        f"weights.{what}.{key}",
+                        f"not a tuned weight; tuned: {', '.join(tuned)}",
+                    )
+        _table(self.fixed, "weights.fixed")
+        for key in self.fixed:
+            if key not in valid:
+                raise _FieldError(
+                    f"weights.fixed.{key}", f"unknown weight; valid: {', '.join(valid)}"
+                )
+            if key in tuned:
+                raise _FieldError(f"weights.fixed.{key}", "is also tuned; give it one role")
+        given = list(tuned) + list(self.fixed)
+        for w in WEIGHT_NAMES:
+            whole = w in given
+            per_axis = [n for n in given if n.startswith(w + "_")]
+            if whole and per_axis:
+                raise _FieldError(
+                    "weights",
+                    f"{w!r} is given both whole and per axis ({', '.join(per_axis)}); use one form",
+                )
+        bounds: dict[str, tuple[float, float]] = {}
+        start: dict[str, float] = {}
+        for name in tuned:
+            path = f"weights.bounds.{name}"
+            b = self.bounds.get(name, DEFAULT_BOUNDS[_base(name)])
+            if isinstance(b, str) or not isinstance(b, Sequence) or len(b) != 2:
+                raise _FieldError(path, f"expected [low, high], got {b!r}")
+            lo, hi = _number(b[0], f"{path}[0]"), _number(b[1], f"{path}[1]")
+            if lo < 0:
+                raise _FieldError(path, f"weights are >= 0, got low = {lo:g}")
+            if not hi > lo:
+                raise _FieldError(path, f"high must exceed low, got [{lo:g}, {hi:g}]")
+            bounds[name] = (lo, hi)
+            s = _number(
+                self.start.get(name, min(max(DEFAULT_START[_base(name)], lo), hi)),
+                f"weights.start.{name}",
+            )
+            if not lo <= s <= hi:
+                raise _FieldError(
+                    f"weights.start.{name}",
+                    f"start {s:g} is outside the bounds [{lo:g}, {hi:g}]",
+                )
+            start[name] = s
+        fixed = {
+            k: _nonnegative(_number(v, f"weights.fixed.{k}"), f"weights.fixed.{k}")
+            for k, v in self.fixed.items()
+        }
+        object.__setattr__(self, "tuned", tuned)
+        object.__setattr__(self, "bounds", bounds)
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "fixed", fixed)
+
+    @property
+    def dimension(self) -> int:
+        return len(self.tuned)
+
+    def start_point(self) -> dict[str, float]:
+        """The start weights, {tuned name: value}."""
+        return dict(self.start)
+
+    def per_axis(self, point: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+        """All three weights as (x, y) pairs, for a point {tuned name: value}.
+
+        Raises:
+            TuneError: the point misses a tuned weight or lies outside the bounds.
+        """
+        values = dict(self.fixed)
+        for name in self.tuned:
+            if name not in point:
+                raise TuneError(f"weight point {dict(point)} misses {name!r}")
+            lo, hi = self.bounds[name]
+            v = float(point[name])
+            if not lo - 1e-9 * max(1.0, abs(hi)) <= v <= hi + 1e-9 * max(1.0, abs(hi)):
+                raise TuneError(f"weight {name} = {v:g} is outside its bounds [{lo:g}, {hi:g}]")
+            values[name] = v
+        out: dict[str, tuple[float, float]] = {}
+        for w in WEIGHT_NAMES:
+            if w in values:
+                out[w] = (values[w], values[w])
+            else:
+                out[w] = tuple(values.get(f"{w}_{a}", DEFAULT_FIXED[w]) for a in AXES)  # type: ignore[assignment]
+        return out
+
+    def to_planner(self, point: Mapping[str, float]) -> Any:
+        """The `planner.Weights` of a point {tuned name: value}."""
+        import planner
+
+        return planner.Weights(**self.per_axis(point))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "tuned": list(self.tuned),
+            "bounds": {k: list(v) for k, v in self.bounds.items()},
+            "start": dict(self.start),
+            "fixed": dict(self.fixed),
+        }
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ObjectiveSpec:
+    """What one evaluation computes. ``QUADRATIC`` is a hook for tests and benchmarks.
+
+    Attributes:
+        kind: `ObjectiveKind.WALK` (J(δ) of a simulated walk) or ``QUADRATIC``
+            (Σ ((w − minimum_w) / (high_w − low_w))², known minimum 0).
+        minimum: where the quadratic's minimum is (tuned name → value); default: 30 % of
+            each range above its low bound.
+        crash_calls: calls whose evaluation kills its worker process (``os._exit``),
+            to exercise the worker-death path.
+        crash_once: a crashing call crashes only its first attempt (marker file in the
+            run directory), so its retry succeeds.
+        sleep: wall time each quadratic evaluation sleeps, to stand for an episode. [s]
+    """
+
+    kind: ObjectiveKind = ObjectiveKind.WALK
+    minimum: dict[str, float] = dataclasses.field(default_factory=dict)
+    crash_calls: tuple[int, ...] = ()
+    crash_once: bool = False
+    sleep: float = 0.0  # [s]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kind", _enum(ObjectiveKind, self.kind, "objective.kind"))
+        _table(self.minimum, "objective.minimum")
+        object.__setattr__(
+            self,
+            "minimum",
+            {k: _number(v, f"objective.minimum.{k}") for k, v in self.minimum.items()},
+        )
+        if isinstance(self.crash_calls, str) or not isinstance(self.crash_calls, Sequence):
+            raise _FieldError("objective.crash_calls", f"expected a list, got {self.crash_calls!r}")
+        object.__setattr__(
+            self,
+            "crash_calls",
+            tuple(
+                _integer(c, f"objective.crash_calls[{i}]") for i, c in enumerate(self.crash_calls)
+            ),
+        )
+        _boolean(self.crash_once, "objective.crash_once")
+        object.__setattr__(
+            self,
+            "sleep",
+            _nonnegative(_number(self.sleep, "objective.sleep"), "objective.sleep"),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"kind": self.kind.value}
+        if self.minimum:
+            d["minimum"] = dict(self.minimum)
+        if self.crash_calls:
+            d["crash_calls"] = list(self.crash_calls)
+        if self.crash_once:
+            d["crash_once"] = True
+        if self.sleep:
+            d["sleep"] = self.sleep
+        return d
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """One tuning problem: the closed loop to simulate, its disturbances, the weights to tune.
+
+    Attributes:
+        name: short name (presets: ``s2-push``, ...).
+        description: one line.
+        robot: a `robots.load` name.
+        gait: keyword arguments of `planner.Gait` (step timing, velocity profile, ...);
+            empty = the planner's defaults.
+        duration: simulated time of one episode. [s]
+        pushes: the external pushes.
+        friction: ground friction coefficient in the simulator.
+        backend: the simulator.
+        controller: the walking MPC, or PD standing still (baseline, tests).
+        controller_settings: keyword arguments of the controller's settings.
+        mu_max: the friction coefficient the planner's friction cone assumes.
+        weights: the weight space.
+        lambda_: λ of J (eq. 2): weight of the fall penalty φ. [(m/s)² s / m]
+        fall_threshold: |h_N − h_des| above which φ > 0. [m]
+        seed: the run seed (optimizer and evaluations).
+        calls: default number of evaluations of a run.
+        initial_points: default number of evaluations before the GP model is used
+            (the start point counts as one).
+        timeout: wall time one evaluation may take before it is scored as a fall. [s]
+        objective: what an evaluation computes (see `ObjectiveSpec`).
+    """
+
+    name: str
+    description: str = ""
+    robot: str = "g1"
+    gait: dict[str, Any] = dataclasses.field(default_factory=dict)
+    duration: float  # [s]
+    pushes: tuple[PushSpec, ...] = ()
+    friction: float = 1.0
+    backend: Simulator = Simulator.PYBULLET
+    controller: ControllerKind = ControllerKind.MPC
+    controller_settings: dict[str, Any] = dataclasses.field(default_factory=dict)
+    mu_max: float = 0.4
+    weights: WeightSpace = dataclasses.field(
+        default_factory=lambda: WeightSpace(tuned=("beta", "gamma"), fixed={"alpha": 1.0})
+    )
+    lambda_: float = 1000.0
+    fall_threshold: float = 0.1  # [m]
+    seed: int = 0
+    calls: int = 30
+    initial_points: int = 10
+    timeout: float = 1800.0  # [s]
+    objective: ObjectiveSpec = dataclasses.field(default_factory=ObjectiveSpec)
+
+    def __post_init__(self) -> None:
+        if not _string(self.name, "name"):
+            raise _FieldError("name", "must not be empty")
+        _string(self.description, "description")
+        _string(self.robot, "robot")
+        object.__setattr__(self, "gait", dict(_table(self.gait, "gait")))
+        object.__setattr__(
+            self, "duration", _positive(_number(self.duration, "duration"), "duration")
+        )
+        pushes = self.pushes
+        if isinstance(pushes, str | Mapping) or not isinstance(pushes, Sequence):
+            raise _FieldError("pushes", f"expected a list of pushes, got {pushes!r}")
+        for i, p in enumerate(pushes):
+            if not isinstance(p, PushSpec):
+                raise _FieldError(f"pushes[{i}]", f"expected a PushSpec, got {p!r}")
+            if p.start >= self.duration:
+                raise _FieldError(
+                    f"pushes[{i}].start",
+                    f"{p.start:g} s is not within the episode (duration {self.duration:g} s)",
+                )
+        object.__setattr__(self, "pushes", tuple(pushes))
+        object.__setattr__(
+            self, "friction", _positive(_number(self.friction, "friction"), "friction")
+        )
+        object.__setattr__(self, "backend", _enum(Simulator, self.backend, "backend"))
+        object.__setattr__(self, "controller", _enum(ControllerKind, self.controller, "controller"))
+        object.__setattr__(
+            self,
+            "controller_settings",
+            dict(_table(self.controller_settings, "controller_settings")),
+        )
+        object.__setattr__(self, "mu_max", _positive(_number(self.mu_max, "mu_max"), "mu_max"))
+        if not isinstance(self.weights, WeightSpace):
+            raise _FieldError("weights", f"expected a WeightSpace, got {self.weights!r}")
+        object.__setattr__(self, "lambda_", _nonnegative(_number(self.lambda_, "lambda"), "lambda"))
+        object.__setattr__(
+            self,
+            "fall_threshold",
+            _nonnegative(_number(self.fall_threshold, "fall_threshold"), "fall_threshold"),
+        )
+        seed = _integer(self.seed, "seed")
+        if seed < 0:
+            raise _FieldError("seed", f"must be >= 0, got {seed}")
+        calls = _integer(self.calls, "calls")
+        if calls < 1:
+            raise _FieldError("calls", f"must be >= 1, got {calls}")
+        initial = _integer(self.initial_points, "initial_points")
+        if initial < 1:
+            raise _FieldError("initial_points", f"must be >= 1, got {initial}")
+        object.__setattr__(self, "timeout", _positive(_number(self.timeout, "timeout"), "timeout"))
+        if not isinstance(self.objective, ObjectiveSpec):
+            raise _FieldError("objective", f"expected an ObjectiveSpec, got {self.objective!r}")
+        for key in self.objective.minimum:
+            if key not in self.weights.tuned:
+                raise _FieldError(
+                    f"objective.minimum.{key}",
+                    f"not a tuned weight; tuned: {', '.join(self.weights.tuned)}",
+                )
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def make_gait(self) -> Any:
+        """The `planner.Gait` of this scenario.
+
+        Raises:
+            TuneError: a gait key the planner does not know, or a value it rejects.
+        """
+        import planner
+
+        valid = [f.name for f in dataclasses.fields(planner.Gait)]
+        _check_keys(self.gait, valid, "gait")
+        kwargs = dict(self.gait)
+        if isinstance(kwargs.get("first_swing"), str):
+            import robots
+
+            try:
+                kwargs["first_swing"] = robots.Side(kwargs["first_swing"])
+            except ValueError:
+                raise TuneError(
+                    f"gait.first_swing: unknown side {kwargs['first_swing']!r}; "
+                    "valid: 'left', 'right'"
+                ) from None
+        try:
+            return planner.Gait(**kwargs)
+        except (TypeError, ValueError) as e:
+            raise TuneError(f"gait: {e}") from e
+
+    def to_dict(self) -> dict[str, Any]:
+        """A TOML/JSON-able dict that `scenario_from_dict` turns back into this scenario."""
+        d: dict[str, Any] = {
+            "name": self.name,
+            "description": self.description,
+            "robot": self.robot,
+            "duration": self.duration,
+            "friction": self.friction,
+            "backend": self.backend.value,
+            "controller": self.controller.value,
+            "mu_max": self.mu_max,
+            "lambda": self.lambda_,
+            "fall_threshold": self.fall_threshold,
+            "seed": self.seed,
+            "calls": self.calls,
+            "initial_points": self.initial_points,
+            "timeout": self.timeout,
+            "gait": dict(self.gait),
+            "controller_settings": dict(self.controller_settings),
+            "pushes": [p.to_dict() for p in self.pushes],
+            "weights": self.weights.to_dict(),
+            "objective": self.objective.to_dict(),
+        }
+        return d
+
+
+_SCALARS: dict[str, Callable[[Any, str], Any]] = {
+    "name": _string,
+    "description": _string,
+    "robot": _string,
+    "duration": _number,
+    "friction": _number,
+    "backend": _string,
+    "controller": _string,
+    "mu_max": _number,
+    "lambda": _number,
+    "fall_threshold": _number,
+    "seed": _integer,
+    "calls": _integer,
+    "initial_points": _integer,
+    "timeout": _number,
+}
+_TABLES = ("gait", "controller_settings", "pushes", "weights", "objective")
+
+
+def scenario_from_dict(data: Mapping[str, Any], *, source: str = "scenario") -> Scenario:
+    """Build and validate a `Scenario` from a TOML-shaped dict (see the module docstring).
+
+    Raises:
+        TuneError: naming ``source`` and the path of the first bad field.
+    """
+    try:
+        return _from_dict(data)
+    except _FieldError as e:
+        raise TuneError(f"{source}: {e}") from None
+
+
+def _from_dict(data: Mapping[str, Any]) -> Scenario:
+    data = _table(data, "scenario")
+    _check_keys(data, (*_SCALARS, *_TABLES), "")
+    if "name" not in data:
+        raise _FieldError("name", "missing (every scenario needs a name)")
+    if "duration" not in data:
+        raise _FieldError("duration", "missing (episode length in seconds)")
+    kwargs: dict[str, Any] = {}
+    for key, check in _SCALARS.items():
+        if key in data:
+            kwargs["lambda_" if key == "lambda" else key] = check(data[key], key)
+    if "gait" in data:
+        kwargs["gait"] = dict(_table(data["gait"], "gait"))
+    if "controller_settings" in data:
+        kwargs["controller_settings"] = dict(
+            _table(data["controller_settings"], "controller_settings")
+        )
+    if "pushes" in data:
+        raw = data["pushes"]
+        if isinstance(raw, str | Mapping) or not isinstance(raw, Sequence):
+            raise _FieldError("pushes", f"expected an array of tables [[pushes]], got {raw!r}")
+        pushes = []
+        for i, p in enumerate(raw):
+            try:
+                if not isinstance(p, Mapping):
+                    raise _FieldError("", f"expected a table, got {p!r}")
+                _check_keys(p, ("force", "start", "duration", "link"), "")
+                for k in ("force", "start", "duration"):
+                    if k not in p:
+                        raise _FieldError(k, "missing")
+                pushes.append(PushSpec(**p))
+            except _FieldError as e:
+                raise e.under(f"pushes[{i}]") from None
+        kwargs["pushes"] = tuple(pushes)
+    if "weights" in data:
+        w = _table(data["weights"], "weights")
+        _check_keys(w, ("tuned", "bounds", "start", "fixed"), "weights")
+        if "tuned" not in w:
+            raise _FieldError("weights.tuned", "missing (the list of weights to tune)")
+        kwargs["weights"] = WeightSpace(
+            tuned=w["tuned"],
+            bounds=dict(_table(w.get("bounds", {}), "weights.bounds")),
+            start=dict(_table(w.get("start", {}), "weights.start")),
+            fixed=dict(_table(w.get("fixed", {}), "weights.fixed")),
+        )
+    if "objective" in data:
+        o = _table(data["objective"], "objective")
+        _check_keys(o, ("kind", "minimum", "crash_calls", "crash_once", "sleep"), "objective")
+        if "kind" in o:
+            _string(o["kind"], "objective.kind")
+        kwargs["objective"] = ObjectiveSpec(**o)
+    return Scenario(**kwargs)
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A preset by name (see `tune.PRESETS`) or a scenario TOML file.
+
+    Raises:
+        TuneError: unknown preset and no such file (the message lists the presets), a file
+            that is not valid TOML, or a bad field.
+    """
+    from ._presets import PRESETS
+
+    key = str(name_or_path)
+    if key in PRESETS:
+        return PRESETS[key]
+    path = Path(name_or_path)
+    if not path.is_file():
+        close = difflib.get_close_matches(key, list(PRESETS), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise TuneError(
+            f"unknown scenario {key!r}{hint}: neither a preset nor a file; "
+            f"presets: {', '.join(PRESETS)}"
+        )
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise TuneError(f"{path}: not valid TOML: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise TuneError(f"{path}: cannot read: {e}") from None
+    return scenario_from_dict(data, source=str(path))
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The scenario as a TOML file that `load_scenario` reads back to an equal scenario."""
+    d = scenario.to_dict()
+    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if k not in _TABLES]
+    for key in ("gait", "controller_settings", "weights", "objective"):
+        lines += ["", f"[{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in d[key].items()]
+    for p in d["pushes"]:
+        lines += ["", "[[pushes]]"] + [f"{k} = {_toml_value(v)}" for k, v in p.items()]
+    return "\n".join(lines) + "\n"

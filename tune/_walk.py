@@ -1,0 +1,194 @@
+"""`run_walk`: the one place that composes plan → controller → simulated episode."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ._errors import TuneError
+from ._scenario import ControllerKind, PushSpec, Simulator
+
+__all__ = ["EvaluationTimeout", "WalkResult", "episode_arrays", "mpc_available", "run_walk"]
+
+_log = logging.getLogger(__name__)
+
+
+class EvaluationTimeout(TuneError):
+    """An episode ran past its wall-time budget (scored as a fall by the objective)."""
+
+
+class WalkResult(NamedTuple):
+    """What `run_walk` returns: the plan and the episode log."""
+
+    plan: Any
+    episode: Any
+
+
+def mpc_available() -> bool:
+    """True once the walking controller `wbc.MPC` exists."""
+    try:
+        import wbc
+    except ImportError:
+        return False
+    return hasattr(wbc, "MPC")
+
+
+class _Deadline:
+    """A controller wrapper raising `EvaluationTimeout` once the wall clock passes a deadline."""
+
+    _CHECK_EVERY = 50
+
+    def __init__(self, inner: Any, timeout: float) -> None:
+        self.inner = inner
+        self.timeout = timeout
+        self._deadline = time.perf_counter() + timeout
+        self._calls = 0
+
+    def set_dt(self, dt: float) -> None:
+        set_dt = getattr(self.inner, "set_dt", None)
+        if callable(set_dt):
+            set_dt(dt)
+
+    def reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+        self.inner.reset(t, q, v)
+
+    def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        self._calls += 1
+        if self._calls % self._CHECK_EVERY == 0 and time.perf_counter() > self._deadline:
+            raise EvaluationTimeout(
+                f"episode exceeded its wall-time budget of {self.timeout:g} s at t = {t:.3f} s"
+            )
+        return self.inner(t, q, v)
+
+
+def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Mapping[str, Any]) -> Any:
+    if kind is ControllerKind.PD:
+        import sim
+
+        if settings:
+            raise TuneError(
+                f"controller_settings {sorted(settings)} given, but the PD controller takes none"
+            )
+        return sim.PDController(robot)
+    import wbc
+
+    mpc = getattr(wbc, "MPC", None)
+    if mpc is None:
+        raise TuneError(
+            "the walking controller wbc.MPC is not available in this build; "
+            "use controller = 'pd' (stand still) for now"
+        )
+    settings_cls = getattr(wbc, "MPCSettings", None)
+    if settings_cls is not None:
+        try:
+            cfg = settings_cls(**settings)
+        except TypeError as e:
+            raise TuneError(f"controller_settings: {e}") from e
+        return mpc(robot, plan, cfg)
+    if settings:
+        raise TuneError("controller_settings given, but wbc has no MPCSettings")
+    return mpc(robot, plan)
+
+
+def _sim_pushes(pushes: Sequence[Any]) -> list[Any]:
+    import sim
+
+    out = []
+    for p in pushes:
+        if isinstance(p, PushSpec):
+            p = sim.Push(force=p.force, start=p.start, duration=p.duration, link=p.link)
+        out.append(p)
+    return out
+
+
+def run_walk(
+    robot: Any,
+    gait: Any,
+    weights: Any,
+    *,
+    duration: float | None = None,
+    pushes: Sequence[Any] = (),
+    friction: float = 1.0,
+    backend: Simulator | str = Simulator.PYBULLET,
+    mu_max: float = 0.4,
+    seed: int = 0,
+    controller: ControllerKind | str = ControllerKind.MPC,
+    controller_settings: Mapping[str, Any] | None = None,
+    timeout: float | None = None,
+    out: str | Path | None = None,
+) -> WalkResult:
+    """Plan a walk with ``weights``, close the loop with the controller, simulate it.
+
+    Args:
+        robot: a `robots.Robot` or a `robots.load` name.
+        gait: the `planner.Gait`.
+        weights: the `planner.Weights` (α, β, γ per axis).
+        duration: simulated time [s]; the gait's duration if None.
+        pushes: `PushSpec` or `sim.Push` items.
+        friction: ground friction coefficient in the simulator.
+        backend: the simulator.
+        mu_max: the friction coefficient the planner assumes.
+        seed: the episode seed.
+        controller: the walking MPC (`wbc.MPC`) or PD standing still.
+        controller_settings: keyword arguments of the controller's settings.
+        timeout: wall-time budget of the episode; past it `EvaluationTimeout` is raised. [s]
+        out: if given, a directory to write ``plan.json``, ``episode.npz`` and
+            ``summary.json`` into.
+
+    Returns:
+        (plan, episode).
+
+    Raises:
+        planner.PlannerError: the weights give an infeasible plan.
+        EvaluationTimeout: the episode ran out of wall time.
+        TuneError: the controller is not available or its settings are wrong.
+    """
+    import planner
+    import robots
+    import sim
+
+    if isinstance(robot, str):
+        robot = robots.load(robot)
+    kind = ControllerKind(controller) if isinstance(controller, str) else controller
+    simulator = Simulator(backend) if isinstance(backend, str) else backend
+    plan = planner.plan(robot, gait, weights, mu_max=mu_max)
+    ctrl = _controller(kind, robot, plan, dict(controller_settings or {}))
+    if timeout is not None:
+        ctrl = _Deadline(ctrl, timeout)
+    with sim.make_backend(simulator.value, robot) as b:
+        episode = sim.run_episode(
+            b,
+            ctrl,
+            duration=float(gait.duration if duration is None else duration),
+            pushes=_sim_pushes(pushes),
+            friction=friction,
+            seed=seed,
+        )
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "plan.json").write_text(plan.to_json())
+        episode.save(out / "episode.npz")
+        (out / "summary.json").write_text(json.dumps(episode.summary(), indent=2))
+    return WalkResult(plan, episode)
+
+
+def episode_arrays(episode: Any, robot_name: str | None = None) -> dict[str, np.ndarray]:
+    """The arrays of a `sim.Episode` the objective and the reports use.
+
+    Returns:
+        ``t`` (n,) [s], ``com`` (n, 3) [m], ``com_vel`` (n, 3) [m/s], ``q`` (n, nq);
+        rows with a non-finite CoM (a blown-up state) are dropped.
+    """
+    t = np.asarray(episode.t, dtype=float)
+    com = np.asarray(episode.com, dtype=float).reshape(-1, 3)
+    com_vel = np.asarray(episode.com_vel, dtype=float).reshape(-1, 3)
+    q = np.asarray(episode.q, dtype=float)
+    ok = np.all(np.isfinite(com), axis=1) & np.all(np.isfinite(com_vel), axis=1)
+    return {"t": t[ok], "com": com[ok], "com_vel": com_vel[ok], "q": q[ok]}
