@@ -127,6 +127,8 @@ class Robot:
     effort_limit: np.ndarray  # [N m]
     velocity_limit: np.ndarray  # [rad/s]
     joint_names: tuple[str, ...]
+    _locked: tuple[str, ...] = dataclasses.field(default=(), repr=False)
+    _full: Robot | None = dataclasses.field(default=None, repr=False)
 
     @property
     def nq(self) -> int:
@@ -159,6 +161,67 @@ class Robot:
         """World CoM position at ``q``, shape (3,). [m]"""
         data = data if data is not None else self.model.createData()
         return pin.centerOfMass(self.model, data, q).copy()
+
+    @property
+    def locked_joints(self) -> tuple[str, ...]:
+        """Joints of the full URDF that this model holds rigid (see `with_locked_joints`)."""
+        return self._locked
+
+    @property
+    def full(self) -> Robot:
+        """The robot with every joint free (itself when nothing is locked)."""
+        return self._full if self._full is not None else self
+
+    def with_locked_joints(self, names: Sequence[str]) -> Robot:
+        """A reduced robot whose joints ``names`` are held rigid at their standing angle.
+
+        A controller can plan on the reduced model (fewer states, and none of the very
+        light links that make long integration steps unstable) while the simulator runs
+        the full URDF: ``joint_names`` of the result is the subset still actuated.
+
+        Raises:
+            RobotError: a name that is not an actuated joint (close matches listed).
+        """
+        base = self.full
+        if not names:
+            return base
+        model = base.model
+        ids = []
+        for name in names:
+            if name not in base.joint_names:
+                close = difflib.get_close_matches(name, base.joint_names, n=5, cutoff=0.5)
+                hint = f"; close matches: {', '.join(close)}" if close else ""
+                raise RobotError(f"cannot lock {name!r}: not an actuated joint{hint}")
+            ids.append(model.getJointId(name))
+        reduced = pin.buildReducedModel(model, sorted(set(ids)), np.asarray(base.q_standing))
+        keep = [i for i, n in enumerate(base.joint_names) if n not in set(names)]
+        q = np.concatenate([base.q_standing[:7], base.q_standing[7:][keep]])
+        feet = []
+        for foot in base.feet:
+            fid = reduced.getFrameId(foot.frame)
+            frame = reduced.frames[fid]
+            feet.append(
+                dataclasses.replace(
+                    foot,
+                    frame_id=fid,
+                    joint_id=frame.parentJoint,
+                    placement_in_joint=frame.placement.copy(),
+                )
+            )
+        effort, velocity = base.effort_limit[keep], base.velocity_limit[keep]
+        for arr in (q, effort, velocity):
+            arr.setflags(write=False)
+        return dataclasses.replace(
+            base,
+            model=reduced,
+            feet=(feet[0], feet[1]),
+            q_standing=q,
+            effort_limit=effort,
+            velocity_limit=velocity,
+            joint_names=tuple(base.joint_names[i] for i in keep),
+            _locked=tuple(n for n in base.joint_names if n in set(names)),
+            _full=base,
+        )
 
     def __repr__(self) -> str:
         return (
@@ -330,7 +393,9 @@ def _standing_configuration(
         return q
     if isinstance(standing, str):
         if srdf_path is None:
-            raise RobotError(f"standing pose {standing!r} names an SRDF configuration: give srdf_path")
+            raise RobotError(
+                f"standing pose {standing!r} names an SRDF configuration: give srdf_path"
+            )
         srdf_path = Path(srdf_path)
         if not srdf_path.is_file():
             raise RobotError(f"SRDF not found: {srdf_path}")
@@ -339,7 +404,8 @@ def _standing_configuration(
         if standing not in rc:
             known = [k for k in rc.keys()] if hasattr(rc, "keys") else [p.key() for p in rc]
             raise RobotError(
-                f"SRDF {srdf_path.name} has no configuration {standing!r}; it has: {', '.join(known)}"
+                f"SRDF {srdf_path.name} has no configuration {standing!r}; "
+                f"it has: {', '.join(known)}"
             )
         return np.array(rc[standing], dtype=float)
     if isinstance(standing, np.ndarray) or (
@@ -347,7 +413,9 @@ def _standing_configuration(
     ):
         arr = np.asarray(standing, dtype=float)
         if arr.shape != (model.nq,):
-            raise RobotError(f"standing configuration must have shape ({model.nq},), got {arr.shape}")
+            raise RobotError(
+                f"standing configuration must have shape ({model.nq},), got {arr.shape}"
+            )
         return arr.copy()
     for joint, angle in standing.items():
         if not model.existJointName(joint):
@@ -362,7 +430,9 @@ def _standing_configuration(
     return q
 
 
-def _place_on_ground(model: pin.Model, data: pin.Data, q: np.ndarray, feet: list[Foot]) -> np.ndarray:
+def _place_on_ground(
+    model: pin.Model, data: pin.Data, q: np.ndarray, feet: list[Foot]
+) -> np.ndarray:
     """Put the base so that both soles rest on z = 0, their midpoint at the origin."""
     q = q.copy()
     q[:3] = 0.0

@@ -23,6 +23,7 @@ from ._costs import (
     StateResidual,
 )
 from ._errors import WBCError
+from ._mpc import ARM_JOINT_WORDS, MPC, MPC_WEIGHTS, MPCSettings, MPCStats, default_locked_joints
 from ._multibody import ContactSet, ContactStage, DynamicsSettings, MultibodyDynamics
 from ._reference import ReferenceProblem, reference_problem
 from ._solver import Problem, Result, SolverSettings, Status, WarmStart, shift, solve
@@ -31,6 +32,9 @@ from ._state import MultibodyState, VectorState
 from ._wholebody import WholeBodyWeights, set_references, whole_body_costs
 
 __all__ = [
+    "ARM_JOINT_WORDS",
+    "MPC",
+    "MPC_WEIGHTS",
     "Activation",
     "Barrier",
     "BoxQPResult",
@@ -49,6 +53,8 @@ __all__ = [
     "JointVelocityResidual",
     "Kinematics",
     "LQStage",
+    "MPCSettings",
+    "MPCStats",
     "MultibodyDynamics",
     "MultibodyState",
     "Need",
@@ -69,6 +75,7 @@ __all__ = [
     "WarmStart",
     "WholeBodyWeights",
     "box_qp",
+    "default_locked_joints",
     "reference_problem",
     "set_references",
     "shift",

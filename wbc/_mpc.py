@@ -9,7 +9,7 @@ simulator rate) it applies the Riccati policy::
     u(t) = u*_j + K_j (x(t) ⊖ x*(t)),   clipped to the effort limits,
 
 with ``x*(t)`` interpolated on the manifold between the predicted knots. The cost is
-the paper's whole-body cost (section II.B); its weights are data (`MPCWeights`).
+the paper's whole-body cost (section II.B); its weights are data (`WholeBodyWeights`).
 """
 
 from __future__ import annotations
@@ -22,24 +22,10 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from ._costs import (
-    CoMPositionResidual,
-    CoMVelocityResidual,
-    ControlResidual,
-    CostModel,
-    CostTerm,
-    FramePositionResidual,
-    FrameVelocityResidual,
-    FrameVerticalResidual,
-    JointVelocityResidual,
-    Quadratic,
-    RelativeOrientationResidual,
-    SmoothAbs,
-    StateResidual,
-)
 from ._errors import WBCError
 from ._multibody import ContactSet, ContactStage, DynamicsSettings, MultibodyDynamics
 from ._solver import Problem, Result, SolverSettings, Status, shift, solve
+from ._wholebody import WholeBodyWeights, set_references, whole_body_costs
 
 try:
     from robots import Side
@@ -49,37 +35,11 @@ except ImportError:  # pragma: no cover
 _log = logging.getLogger(__name__)
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class MPCWeights:
-    """Weights of the whole-body cost (section II.B of the paper), per term.
-
-    Running terms are multiplied by the knot spacing (Euler convention); the terminal
-    knot uses the same weights times ``terminal_scale``.
-    """
-
-    com_position: float = 1e3  # CoM x, y, z tracking (smooth-abs) [1/m²]
-    com_velocity: float = 1e1  # CoM velocity tracking [s²/m²]
-    swing_foot_position: float = 1e4  # swing sole position tracking (smooth-abs)
-    swing_foot_velocity: float = 1e1  # swing sole velocity tracking
-    torque: float = 1e-3  # joint torques [1/(N m)²]
-    joint_velocity: float = 1e-1  # joint velocities
-    pelvis_angular_velocity: float = 1e0
-    torso_vertical_velocity: float = 1e0
-    foot_yaw_rate: float = 1e0
-    alignment: float = 1e2  # pelvis-torso and pelvis-feet relative orientation
-    vertical: float = 1e2  # torso and feet z axes vertical
-    torso_height: float = 1e2
-    posture: float = 1e0  # state regularization towards the standing pose
-    terminal_scale: float = 10.0
-    smooth_abs_p: float = 0.01  # [m] transition of the smooth-abs activation
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise WBCError(f"MPC weight {f.name} must be a finite number >= 0, got {value!r}")
-        if self.smooth_abs_p <= 0:
-            raise WBCError(f"smooth_abs_p must be > 0, got {self.smooth_abs_p}")
+#: Default whole-body weights of the MPC: the paper's terms, plus a CoP-in-sole,
+#: unilateral and friction penalty on the predicted contact wrenches, without which the
+#: rigid 6D contact model believes a foot can pull or hold any ankle torque (found on
+#: G1 in PyBullet: without it the feet roll as soon as the weight shifts).
+MPC_WEIGHTS = WholeBodyWeights(wrench=1.0)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -94,10 +54,17 @@ class MPCSettings:
         iterations: iLQG iterations per re-solve (warm-started).
         initial_iterations: iterations of the first solve, at `reset`.
         max_solve_time: wall-time budget of one re-solve. [s]
+        regularization: floor of the iLQG's regularization: one warm iteration per
+            tick with a tiny regularization takes steps the next tick cannot undo.
         touchdown_height: a foot the plan puts on the ground but that is still higher
             than this is treated as swinging (late touch-down). [m]
         weights: the cost weights.
         dynamics: contact model of the prediction.
+        locked_joints: joints the prediction model holds rigid (they get joint PD +
+            gravity compensation at the simulator rate instead). None: every joint whose
+            name contains one of `ARM_JOINT_WORDS` (the arms: their light links make the
+            prediction's 20 ms steps unstable and they barely matter for the LIPM).
+        locked_kp, locked_kd: PD gains of the locked joints.
         posture_weights: per-component weights of the state regularization
             (ndx,), or None for the default (base orientation and joints).
     """
@@ -108,8 +75,12 @@ class MPCSettings:
     iterations: int = 1
     initial_iterations: int = 20
     max_solve_time: float = math.inf  # [s]
+    regularization: float = 1e-4  # smallest Q_uu regularization of the iLQG
     touchdown_height: float = 0.02  # [m]
-    weights: MPCWeights = dataclasses.field(default_factory=MPCWeights)
+    weights: WholeBodyWeights = dataclasses.field(default_factory=lambda: MPC_WEIGHTS)
+    locked_joints: tuple[str, ...] | None = None
+    locked_kp: float = 40.0  # [N m/rad]
+    locked_kd: float = 1.0  # [N m s/rad], capped per joint for stability at the sim rate
     dynamics: DynamicsSettings = dataclasses.field(
         default_factory=lambda: DynamicsSettings(baumgarte_kp=0.0, baumgarte_kd=25.0)
     )
@@ -138,6 +109,15 @@ class MPCSettings:
         return round(self.horizon / self.knot_dt)
 
 
+#: Words that mark a joint as an arm joint (locked by default in the prediction model).
+ARM_JOINT_WORDS: tuple[str, ...] = ("shoulder", "elbow", "wrist", "arm", "gripper", "hand", "head")
+
+
+def default_locked_joints(robot) -> tuple[str, ...]:
+    """The arm (and head) joints of ``robot``, by name."""
+    return tuple(n for n in robot.joint_names if any(w in n for w in ARM_JOINT_WORDS))
+
+
 @dataclasses.dataclass
 class MPCStats:
     """Counters and wall times of a controller's life (for benchmarks and reports)."""
@@ -152,95 +132,35 @@ class MPCStats:
 
 
 class _Knot:
-    """The cost terms of one knot, with handles to update their references."""
+    """One knot's whole-body cost, with handles to switch the swing-foot terms."""
 
-    def __init__(self, robot, dyn: MultibodyDynamics, w: MPCWeights, x_ref, posture_w, terminal):
-        model = robot.model
-        scale = w.terminal_scale if terminal else 1.0
-        sa = SmoothAbs(w.smooth_abs_p)
-        base = model.getFrameId(robot.base_frame)
-        torso = model.getFrameId(robot.torso_frame)
-        soles = {f.side: f.frame_id for f in robot.feet}
-        self.com = CostTerm("com", CoMPositionResidual(), scale * w.com_position, sa)
-        self.com_vel = CostTerm("com_vel", CoMVelocityResidual(), scale * w.com_velocity)
-        self.foot_pos = {
-            s: CostTerm(
-                f"{s.value}_foot", FramePositionResidual(fid), 0.0, SmoothAbs(w.smooth_abs_p)
-            )
-            for s, fid in soles.items()
-        }
-        self.foot_vel = {
-            s: CostTerm(f"{s.value}_foot_vel", FrameVelocityResidual(fid), 0.0)
-            for s, fid in soles.items()
-        }
-        self.swing_w = (scale * w.swing_foot_position, scale * w.swing_foot_velocity)
-        torso_h = float(robot.sole_placements(robot.q_standing)[Side.LEFT].translation[2])
-        data = model.createData()
-        pin.framesForwardKinematics(model, data, robot.q_standing)
-        torso_h = float(data.oMf[torso].translation[2])
-        self.torso_height = CostTerm(
-            "torso_height",
-            FramePositionResidual(torso, [torso_h], axes=(2,)),
-            scale * w.torso_height,
+    def __init__(
+        self, dyn: MultibodyDynamics, weights: WholeBodyWeights, x_ref, posture_w, terminal: bool
+    ) -> None:
+        self.costs = whole_body_costs(
+            dyn, weights, terminal=terminal, state_weights=posture_w, x_ref=x_ref
         )
-        terms = [
-            self.com,
-            self.com_vel,
-            *self.foot_pos.values(),
-            *self.foot_vel.values(),
-            CostTerm("joint_vel", JointVelocityResidual(model.nv), scale * w.joint_velocity),
-            CostTerm(
-                "pelvis_ang_vel",
-                FrameVelocityResidual(base, components=(3, 4, 5)),
-                scale * w.pelvis_angular_velocity,
-            ),
-            CostTerm(
-                "torso_vz",
-                FrameVelocityResidual(torso, components=(2,)),
-                scale * w.torso_vertical_velocity,
-            ),
-            *[
-                CostTerm(
-                    f"{s.value}_yaw_rate",
-                    FrameVelocityResidual(fid, components=(5,)),
-                    scale * w.foot_yaw_rate,
-                )
-                for s, fid in soles.items()
-            ],
-            CostTerm("align_torso", RelativeOrientationResidual(base, torso), scale * w.alignment),
-            *[
-                CostTerm(
-                    f"align_{s.value}", RelativeOrientationResidual(base, fid), scale * w.alignment
-                )
-                for s, fid in soles.items()
-            ],
-            CostTerm("torso_vertical", FrameVerticalResidual(torso), scale * w.vertical),
-            *[
-                CostTerm(f"{s.value}_vertical", FrameVerticalResidual(fid), scale * w.vertical)
-                for s, fid in soles.items()
-            ],
-            self.torso_height,
-            CostTerm(
-                "posture", StateResidual(dyn.state, x_ref), scale * w.posture, Quadratic(posture_w)
-            ),
-        ]
-        if not terminal:
-            terms.append(CostTerm("torque", ControlResidual(robot.nu), w.torque))
-        self.costs = CostModel(terms)
+        self._swing_terms = {
+            side: [self.costs[f"{side.value}_foot"], self.costs[f"{side.value}_foot_velocity"]]
+            for side in (Side.LEFT, Side.RIGHT)
+        }
+        self._swing_weights = {
+            side: [t.weight for t in terms] for side, terms in self._swing_terms.items()
+        }
 
     def set_references(self, sample, swinging: frozenset) -> None:
-        c = self.com.residual.reference
-        c[:2] = sample.com_position[:2]
-        c[2] = sample.com_position[2]
-        self.com_vel.residual.reference[:] = sample.com_velocity
-        for side in self.foot_pos:
-            foot = sample.feet[side]
+        feet = sample.feet
+        set_references(
+            self.costs,
+            com=sample.com_position,
+            com_velocity=sample.com_velocity,
+            foot_positions={s: feet[s].position for s in swinging},
+            foot_velocities={s: feet[s].velocity for s in swinging},
+        )
+        for side, terms in self._swing_terms.items():
             on = side in swinging
-            self.foot_pos[side].weight = self.swing_w[0] if on else 0.0
-            self.foot_vel[side].weight = self.swing_w[1] if on else 0.0
-            if on:
-                self.foot_pos[side].residual.reference[:] = foot.position
-                self.foot_vel[side].residual.reference[:] = foot.velocity
+            for term, w in zip(terms, self._swing_weights[side], strict=True):
+                term.weight = w if on else 0.0
 
 
 class MPC:
@@ -257,9 +177,12 @@ class MPC:
     """
 
     def __init__(self, robot, plan, settings: MPCSettings | None = None) -> None:
-        self.robot = robot
-        self.plan = plan
         self.settings = s = settings or MPCSettings()
+        full = self.full_robot = robot.full
+        locked = default_locked_joints(full) if s.locked_joints is None else s.locked_joints
+        robot = self.robot = full.with_locked_joints(locked)
+        self.plan = plan
+        self._init_locked(full, robot)
         self.dynamics = dyn = MultibodyDynamics(robot, s.dynamics)
         self.state = dyn.state
         nv = robot.nv
@@ -270,14 +193,20 @@ class MPC:
         self._contacts_cache: dict[frozenset, ContactSet] = {}
         both = ContactSet.at(robot, robot.q_standing, (Side.LEFT, Side.RIGHT))
         self._knots = [
-            _Knot(robot, dyn, s.weights, x_ref, posture_w, terminal=False) for _ in range(s.knots)
+            _Knot(dyn, s.weights, x_ref, posture_w, terminal=False) for _ in range(s.knots)
         ]
-        self._terminal = _Knot(robot, dyn, s.weights, x_ref, posture_w, terminal=True)
+        self._terminal = _Knot(dyn, s.weights, x_ref, posture_w, terminal=True)
         running = [ContactStage(dyn, k.costs, both, dt=s.knot_dt) for k in self._knots]
         terminal = ContactStage(dyn, self._terminal.costs, both, terminal=True)
         self._stages = [*running, terminal]
         self.problem = Problem(np.concatenate([robot.q_standing, np.zeros(nv)]), running, terminal)
-        self._solver = SolverSettings(max_iterations=s.iterations, max_time=s.max_solve_time)
+        self._solver = SolverSettings(
+            max_iterations=s.iterations,
+            max_time=s.max_solve_time,
+            refresh_gains=False,
+            reg_init=s.regularization,
+            reg_min=s.regularization,
+        )
         self._solver_init = SolverSettings(max_iterations=s.initial_iterations)
         self.result: Result | None = None
         self.stats = MPCStats()
@@ -289,6 +218,34 @@ class MPC:
         self._data = robot.model.createData()
         self._sim_dt = 1e-3
         self._wrap_linearization()
+
+    def _init_locked(self, full, robot) -> None:
+        s = self.settings
+        names = list(full.joint_names)
+        keep = np.array([names.index(n) for n in robot.joint_names], dtype=int)
+        locked = np.array([names.index(n) for n in robot.locked_joints], dtype=int)
+        self._keep, self._locked = keep, locked
+        self._qi = np.concatenate([np.arange(7), 7 + keep])
+        self._vi = np.concatenate([np.arange(6), 6 + keep])
+        self._lq, self._lv = 7 + locked, 6 + locked
+        self._q_lock = np.array(full.q_standing[self._lq])
+        fdata = full.model.createData()
+        M = pin.crba(full.model, fdata, np.asarray(full.q_standing))
+        m_jj = np.diag(M)[self._lv]
+        # Critically damped where possible, and never so stiff that explicit 1 ms steps
+        # of these light links oscillate (Kd dt / m < 0.5).
+        kd = np.minimum(s.locked_kd, 0.5 * m_jj / 1e-3)
+        self._kp = np.minimum(s.locked_kp, kd**2 / (4 * m_jj) * 4)
+        self._kd = kd
+        self._fdata = fdata
+        self._zero_v = np.zeros(full.nv)
+        self._tau = np.zeros(full.nu)
+
+    def _locked_torques(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        g = pin.computeGeneralizedGravity(self.full_robot.model, self._fdata, q)
+        tau = g[self._lv] + self._kp * (self._q_lock - q[self._lq]) - self._kd * v[self._lv]
+        lim = self.full_robot.effort_limit[self._locked]
+        return np.clip(tau, -lim, lim)
 
     # -------------------------------------------------------------- instrumentation
     def _wrap_linearization(self) -> None:
@@ -307,24 +264,35 @@ class MPC:
         self._sim_dt = float(dt)
 
     def reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
-        """First solve from the measured state at time ``t`` (many iterations, cold start)."""
+        """First solve from the measured state at time ``t`` (many iterations, cold start).
+
+        ``q`` (nq,), ``v`` (nv,) are the full robot's, in Pinocchio's convention.
+        """
+        self._reset(t, q[self._qi], v[self._vi])
+
+    def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Joint torques (full robot's nu,) at time ``t`` for the measured ``(q, v)``."""
+        qr, vr = q[self._qi], v[self._vi]
+        s = self.settings
+        if self.result is None:
+            self._reset(t, qr, vr)
+        elif t - self._t_attempt >= s.replan_period - 0.5 * self._sim_dt:
+            self._replan(t, qr, vr)
+        tau = self._tau
+        tau[self._keep] = self._policy(t, qr, vr)
+        tau[self._locked] = self._locked_torques(q, v)
+        return tau.copy()
+
+    def _reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
         x = self._x
         x[: self.robot.nq], x[self.robot.nq :] = q, v
         self._update_references(t, q)
         self.problem.set_x0(x)
-        us0 = np.tile(
-            self.dynamics.quasi_static(x, self._stages[0].contacts), (self.settings.knots, 1)
-        )
+        # Each knot starts from the torques that hold the measured pose on its contacts.
+        us0 = np.array([self.dynamics.quasi_static(x, st.contacts) for st in self._stages[:-1]])
         self.result = self._solve(us0, None, self._solver_init)
-        self._t_solve = t
-
-    def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        s = self.settings
-        if self.result is None:
-            self.reset(t, q, v)
-        elif t - self._t_solve >= s.replan_period - 0.5 * self._sim_dt:
-            self._replan(t, q, v)
-        return self._policy(t, q, v)
+        self._t_solve = self._t_attempt = t
+        self._sides = [st.contacts.sides for st in self._stages[:-1]]
 
     # -------------------------------------------------------------- internals
     def _contact_set(self, sides: frozenset, sample) -> ContactSet:
@@ -382,9 +350,18 @@ class MPC:
         s = self.settings
         x = self._x
         x[: self.robot.nq], x[self.robot.nq :] = q, v
-        steps = max(0, min(self.settings.knots, round((t - self._t_solve) / s.knot_dt)))
-        warm = shift(self.result, steps) if steps > 0 else shift(self.result, 0)
+        self._t_attempt = t
+        steps = max(0, min(s.knots, round((t - self._t_solve) / s.knot_dt)))
+        warm = shift(self.result, steps)
+        prev_sides = [self._sides[min(k + steps, s.knots - 1)] for k in range(s.knots)]
         self._update_references(t, q)
+        # A knot whose contact set changed under the shift gets the torques that hold
+        # its predicted pose on the new contacts: the old ones (say, double-support
+        # torques on a leg that now swings) would throw the rollout far away.
+        for k, stage in enumerate(self._stages[:-1]):
+            if stage.contacts.sides != prev_sides[k]:
+                warm.us[k] = self.dynamics.quasi_static(warm.xs[k], stage.contacts)
+                warm.K[k] = 0.0
         self.problem.set_x0(x)
         try:
             result = self._solve(None, warm, self._solver)
@@ -392,12 +369,15 @@ class MPC:
             _log.warning("MPC solve failed at t=%.3f s (%s); keeping the previous policy", t, e)
             self.stats.failures += 1
             return
-        if result.status is Status.NO_DESCENT or not np.isfinite(result.cost):
+        if not (np.isfinite(result.cost) and np.all(np.isfinite(result.us))):
             self.stats.failures += 1
-            if not np.all(np.isfinite(result.us)):
-                return
+            _log.debug("MPC solve at t=%.3f s diverged; keeping the previous policy", t)
+            return
+        if result.status is Status.NO_DESCENT:
+            self.stats.failures += 1
         self.result = result
         self._t_solve = t
+        self._sides = [st.contacts.sides for st in self._stages[:-1]]
 
     def _policy(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         t0 = time.perf_counter()
