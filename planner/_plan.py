@@ -164,7 +164,7 @@ class Plan:
         self._z = _frozen(zmp, (n + 1, 2))
         self._u = _frozen(zmp_velocity, (n, 2))
         self._footholds = _frozen(footholds, None)
-        self._times = _frozen(np.arange(n + 1) * gait.dt, None)
+        self._times = _frozen(np.round(np.arange(n + 1) * gait.dt, 9), None)
         self.schedule: Schedule = build_schedule(gait)
         if self._footholds.shape != (self.schedule.footholds, 2):
             raise PlannerError(
@@ -181,15 +181,22 @@ class Plan:
         for i, (k0, k1) in enumerate(sch.contact_knots(n)):
             pos = np.array([*self._footholds[i], gz])
             pos.setflags(write=False)
-            steps.append(Footstep(side=sch.sides[i], position=pos, t_start=k0 * dt, t_end=k1 * dt))
+            steps.append(
+                Footstep(
+                    side=sch.sides[i],
+                    position=pos,
+                    t_start=round(k0 * dt, 9),
+                    t_end=round(k1 * dt, 9),
+                )
+            )
         self.footsteps: tuple[Footstep, ...] = tuple(steps)
         self._swings: dict[Side, list[_Swing]] = {Side.LEFT: [], Side.RIGHT: []}
         for j in range(1, sch.steps + 1):
             side = sch.sides[j + 1]
             self._swings[side].append(
                 _Swing(
-                    t_lift=sch.lift_knot[j - 1] * dt,
-                    t_land=sch.land_knot[j - 1] * dt,
+                    t_lift=round(sch.lift_knot[j - 1] * dt, 9),
+                    t_land=round(sch.land_knot[j - 1] * dt, 9),
                     start=np.array([*self._footholds[j - 1], gz]),
                     end=np.array([*self._footholds[j + 1], gz]),
                 )

@@ -370,7 +370,7 @@ def _diagnose(problem: PlannerProblem, info) -> str:
     if culprits:
         names = " or ".join(_FAMILY_TEXT[f] for f in culprits)
         detail = ""
-        if "friction" in culprits:
+        if "friction" in culprits and "reachability" not in culprits:
             detail = (
                 f": the friction cone mu_max={problem.mu_max:g} cannot produce the CoM "
                 "accelerations this gait needs (the CoM must sway over each stance foot)"

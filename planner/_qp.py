@@ -140,10 +140,17 @@ class AxisData:
 
 
 def foothold_weights(schedule: Schedule, n: int) -> np.ndarray:
-    """W with z_ref_k = Σ_i W[k-1, i] F[i] for knots k = 1..n, shape (n, M + 2)."""
+    """W with z_ref_k = Σ_i W[k-1, i] F[i] for knots k = 1..n, shape (n, M + 2).
+
+    Knot k takes the phase of the interval that starts there (the last phase for k = n);
+    ramps are continuous across phase switches, so at a switch both phases agree, except
+    at the end of the initial double support, where the stance sole of the first step
+    (not the hull of both initial soles) applies.
+    """
     w = np.zeros((n, schedule.footholds))
     for ph in schedule.phases:
-        for k in range(ph.k_start + 1, ph.k_end + 1):
+        last = ph.k_end if ph.k_end == n else ph.k_end - 1
+        for k in range(max(ph.k_start, 1), last + 1):
             lam = ph.lam(k)
             w[k - 1, ph.a] += 1.0 - lam
             w[k - 1, ph.b] += lam
@@ -256,7 +263,7 @@ def build_qp(
     start = 0
     # ZMP inside the (moving) support box; in the initial double support the box is the
     # bounding box of both fixed soles and the facets of their hull are added below.
-    k_hull = schedule.phases[0].k_end
+    k_hull = schedule.phases[0].k_end - 1  # knots 1..k_hull use the hull
     span = np.abs(initial_footholds[0] - initial_footholds[1])
     for a, ax in enumerate(axes):
         row = np.zeros((n, 2 * nv))
@@ -366,9 +373,13 @@ class SolveInfo:
 
 
 def solve_proxqp(
-    qp: PlannerQP, *, eps_abs: float = 1e-7, max_iter: int = 1000
+    qp: PlannerQP, *, eps_abs: float = 1e-7, max_iter: int = 100, max_iter_in: int = 50
 ) -> tuple[np.ndarray, SolveInfo]:
-    """Solve with ProxSuite's dense ProxQP (cold start); never raises on a bad status."""
+    """Solve with ProxSuite's dense ProxQP (cold start); never raises on a bad status.
+
+    Feasible walks converge in 5-15 outer iterations; the caps bound the time spent on
+    an infeasible request (ProxQP's inner iterations are otherwise unbounded in practice).
+    """
     import proxsuite
 
     try:
@@ -376,6 +387,7 @@ def solve_proxqp(
         solver.settings.eps_abs = eps_abs
         solver.settings.eps_rel = 0.0
         solver.settings.max_iter = max_iter
+        solver.settings.max_iter_in = max_iter_in
         solver.settings.compute_timings = True
         solver.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
         solver.init(qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)

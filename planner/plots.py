@@ -1,0 +1,183 @@
+"""Paper-style figures of a `Plan` (matplotlib, imported lazily).
+
+Each function draws on a given axes (or a new figure) and accepts optional measured
+data, so the closed-loop ``walk`` command can overlay what the robot did on the plan.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from robots import Side
+
+from ._lipm import GRAVITY
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from ._plan import Plan
+
+_SIDE_COLOR = {Side.LEFT: "tab:blue", Side.RIGHT: "tab:red"}
+
+
+def _axes(ax: Axes | None, figsize: tuple[float, float]) -> Axes:
+    if ax is not None:
+        return ax
+    import matplotlib.pyplot as plt
+
+    _, ax = plt.subplots(figsize=figsize)
+    return ax
+
+
+def _dense_samples(
+    plan: Plan, per_knot: int = 5
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Times, CoM (T, 2), CoM velocity (T, 2) and ZMP (T, 2) between the knots too."""
+    t = np.linspace(0.0, plan.duration, plan.gait.knots * per_knot + 1)
+    samples = [plan.sample(ti) for ti in t]
+    com = np.array([s.com_position[:2] for s in samples])
+    vel = np.array([s.com_velocity[:2] for s in samples])
+    zmp = np.array([s.zmp for s in samples])
+    return t, com, vel, zmp
+
+
+def plot_footsteps(
+    plan: Plan,
+    ax: Axes | None = None,
+    *,
+    measured_zmp: np.ndarray | None = None,
+    measured_com: np.ndarray | None = None,
+) -> Axes:
+    """Top view: sole rectangles of every footstep, the planned ZMP and CoM paths.
+
+    Args:
+        plan: the plan.
+        ax: axes to draw on (default: a new figure).
+        measured_zmp: measured ZMP path to overlay, shape (T, 2). [m]
+        measured_com: measured horizontal CoM path to overlay, shape (T, 2). [m]
+    """
+    from matplotlib.patches import Rectangle
+
+    ax = _axes(ax, (10, 3.5))
+    length, width = plan.sole_size
+    for step in plan.footsteps:
+        x, y = step.position[:2]
+        ax.add_patch(
+            Rectangle(
+                (x - length / 2, y - width / 2),
+                length,
+                width,
+                fill=False,
+                edgecolor=_SIDE_COLOR[step.side],
+                linewidth=1.2,
+            )
+        )
+    _, com, _, zmp = _dense_samples(plan)
+    ax.plot(zmp[:, 0], zmp[:, 1], color="tab:green", linewidth=1.0, label="planned ZMP")
+    ax.plot(com[:, 0], com[:, 1], color="black", linewidth=1.0, linestyle="--", label="planned CoM")
+    if measured_zmp is not None:
+        m = np.asarray(measured_zmp)
+        ax.plot(m[:, 0], m[:, 1], color="tab:orange", linewidth=0.8, label="measured ZMP")
+    if measured_com is not None:
+        m = np.asarray(measured_com)
+        ax.plot(m[:, 0], m[:, 1], color="tab:purple", linewidth=0.8, label="measured CoM")
+    ax.plot([], [], color=_SIDE_COLOR[Side.LEFT], label="left sole")
+    ax.plot([], [], color=_SIDE_COLOR[Side.RIGHT], label="right sole")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("Footsteps and ZMP")
+    ax.legend(loc="upper left", fontsize="small", ncol=3)
+    ax.grid(True, linewidth=0.3)
+    return ax
+
+
+def plot_com_velocity(
+    plan: Plan,
+    ax: Axes | None = None,
+    *,
+    measured_t: np.ndarray | None = None,
+    measured_velocity: np.ndarray | None = None,
+) -> Axes:
+    """CoM velocity (x and y) against the reference, over time.
+
+    Args:
+        measured_t: times of the measured samples, shape (T,). [s]
+        measured_velocity: measured horizontal CoM velocity, shape (T, 2). [m/s]
+    """
+    ax = _axes(ax, (8, 3.5))
+    t, _, vel, _ = _dense_samples(plan)
+    ref = np.array([plan.sample(ti).velocity_reference for ti in t])
+    ax.plot(t, ref[:, 0], color="gray", linestyle="--", label="reference vx")
+    ax.plot(t, vel[:, 0], color="tab:blue", label="planned vx")
+    ax.plot(t, vel[:, 1], color="tab:red", linewidth=0.8, label="planned vy")
+    if measured_t is not None and measured_velocity is not None:
+        m = np.asarray(measured_velocity)
+        ax.plot(measured_t, m[:, 0], color="tab:cyan", linewidth=0.8, label="measured vx")
+        ax.plot(measured_t, m[:, 1], color="tab:pink", linewidth=0.8, label="measured vy")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("CoM velocity [m/s]")
+    ax.set_title("CoM velocity")
+    ax.legend(loc="upper left", fontsize="small", ncol=2)
+    ax.grid(True, linewidth=0.3)
+    return ax
+
+
+def plot_rcof(
+    plan: Plan,
+    ax: Axes | None = None,
+    *,
+    measured_t: np.ndarray | None = None,
+    measured_rcof: np.ndarray | None = None,
+    friction: float | None = None,
+) -> Axes:
+    """Required coefficient of friction ‖c̈_xy‖/g against the planner's μ_max.
+
+    Args:
+        measured_t, measured_rcof: measured RCoF (tangential/normal force), shape (T,).
+        friction: the simulated ground's friction coefficient, drawn as a line.
+    """
+    ax = _axes(ax, (8, 3.5))
+    t, _, _, _ = _dense_samples(plan)
+    acc = np.array([plan.sample(ti).com_acceleration[:2] for ti in t])
+    ax.plot(t, np.linalg.norm(acc, axis=1) / GRAVITY, color="tab:blue", label="planned RCoF")
+    ax.axhline(plan.mu_max, color="tab:red", linestyle="--", label=f"μ_max = {plan.mu_max:g}")
+    if friction is not None:
+        ax.axhline(friction, color="tab:orange", linestyle=":", label=f"ground μ = {friction:g}")
+    if measured_t is not None and measured_rcof is not None:
+        ax.plot(measured_t, measured_rcof, color="tab:cyan", linewidth=0.8, label="measured RCoF")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("RCoF")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title("Required coefficient of friction")
+    ax.legend(loc="upper left", fontsize="small")
+    ax.grid(True, linewidth=0.3)
+    return ax
+
+
+def save_figures(plan: Plan, directory, *, dpi: int = 120) -> list:
+    """Write footsteps.png, com_velocity.png and rcof.png into ``directory``; their paths."""
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    directory = Path(directory)
+    out = []
+    for name, fn, size in (
+        ("footsteps.png", plot_footsteps, (11, 3.8)),
+        ("com_velocity.png", plot_com_velocity, (8, 3.8)),
+        ("rcof.png", plot_rcof, (8, 3.8)),
+    ):
+        fig, ax = plt.subplots(figsize=size)
+        fn(plan, ax)
+        fig.tight_layout()
+        path = directory / name
+        fig.savefig(path, dpi=dpi)
+        plt.close(fig)
+        out.append(path)
+    return out
