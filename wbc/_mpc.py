@@ -65,6 +65,9 @@ class MPCSettings:
             name contains one of `ARM_JOINT_WORDS` (the arms: their light links make the
             prediction's 20 ms steps unstable and they barely matter for the LIPM).
         locked_kp, locked_kd: PD gains of the locked joints.
+        ankle_torque_scale: if set, the prediction bounds the ankle pitch / roll torques
+            to this fraction of what the sole can transmit (m g times half its length /
+            width), a crude stand-in for the CoP limit; None keeps the effort limits.
         posture_weights: per-component weights of the state regularization
             (ndx,), or None for the default (base orientation and joints).
     """
@@ -79,6 +82,7 @@ class MPCSettings:
     touchdown_height: float = 0.02  # [m]
     weights: WholeBodyWeights = dataclasses.field(default_factory=lambda: MPC_WEIGHTS)
     locked_joints: tuple[str, ...] | None = None
+    ankle_torque_scale: float | None = None
     locked_kp: float = 40.0  # [N m/rad]
     locked_kd: float = 1.0  # [N m s/rad], capped per joint for stability at the sim rate
     dynamics: DynamicsSettings = dataclasses.field(
@@ -199,6 +203,21 @@ class MPC:
         running = [ContactStage(dyn, k.costs, both, dt=s.knot_dt) for k in self._knots]
         terminal = ContactStage(dyn, self._terminal.costs, both, terminal=True)
         self._stages = [*running, terminal]
+        if s.ankle_torque_scale is not None:
+            # The sole can only transmit m g (half extent) about each axis: bound the
+            # ankle torques of the prediction to that, times the scale.
+            weight = robot.mass * 9.81
+            foot = robot.feet[0]
+            for i, name in enumerate(robot.joint_names):
+                if "ankle_roll" in name:
+                    lim = s.ankle_torque_scale * weight * 0.5 * foot.width
+                elif "ankle_pitch" in name:
+                    lim = s.ankle_torque_scale * weight * 0.5 * foot.length
+                else:
+                    continue
+                for st in running:
+                    st.u_lower[i] = max(st.u_lower[i], -lim)
+                    st.u_upper[i] = min(st.u_upper[i], lim)
         self.problem = Problem(np.concatenate([robot.q_standing, np.zeros(nv)]), running, terminal)
         self._solver = SolverSettings(
             max_iterations=s.iterations,
@@ -363,13 +382,28 @@ class MPC:
                 warm.us[k] = self.dynamics.quasi_static(warm.xs[k], stage.contacts)
                 warm.K[k] = 0.0
         self.problem.set_x0(x)
-        try:
-            result = self._solve(None, warm, self._solver)
-        except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
-            _log.warning("MPC solve failed at t=%.3f s (%s); keeping the previous policy", t, e)
-            self.stats.failures += 1
-            return
-        if not (np.isfinite(result.cost) and np.all(np.isfinite(result.us))):
+        # Warm start with the shifted policy; if its rollout diverges from the measured
+        # state, retry open loop, then from torques that hold the measured pose.
+        attempts = (
+            lambda: self._solve(None, warm, self._solver),
+            lambda: self._solve(warm.us, None, self._solver),
+            lambda: self._solve(
+                np.array([self.dynamics.quasi_static(x, st.contacts) for st in self._stages[:-1]]),
+                None,
+                self._solver,
+            ),
+        )
+        result = None
+        for attempt in attempts:
+            try:
+                candidate = attempt()
+            except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
+                _log.debug("MPC solve failed at t=%.3f s (%s)", t, e)
+                continue
+            if np.isfinite(candidate.cost) and np.all(np.isfinite(candidate.us)):
+                result = candidate
+                break
+        if result is None:
             self.stats.failures += 1
             _log.debug("MPC solve at t=%.3f s diverged; keeping the previous policy", t)
             return
