@@ -211,3 +211,18 @@ def test_sampling_uses_no_solver(g1, monkeypatch):
     monkeypatch.setattr(qp_module, "solve_proxqp", None)
     samples = [plan.sample(t) for t in np.linspace(0, 3, 50)]
     assert len(samples) == 50
+
+
+def test_bench_planner_reports_both_solvers_agreeing(capsys):
+    assert main(["bench", "planner", "--json", "--repeat", "1"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    for key in ("proxsuite_ms", "osqp_ms", "variables", "constraints"):
+        assert result[key] > 0, key
+    assert result["proxsuite_status"] == "PROXQP_SOLVED"
+    assert result["max_solution_difference"] < 1e-4
+    assert result["max_violation_osqp"] < 1e-5 and result["max_violation_proxsuite"] < 1e-5
+
+
+def test_bench_planner_bad_repeat_exits_2(capsys):
+    assert main(["bench", "planner", "--repeat", "0"]) == 2
+    assert "--repeat" in capsys.readouterr().err

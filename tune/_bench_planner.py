@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+import warnings
 
 import numpy as np
 
@@ -31,20 +32,27 @@ def _osqp(qp, *, eps: float):
     g_mat = sp.vstack([sp.csc_matrix(qp.C), -sp.csc_matrix(qp.C[finite_lo])]).tocsc()
     h_vec = np.concatenate([qp.u, -qp.l[finite_lo]])
     p_mat, a_mat = sp.csc_matrix(qp.H), sp.csc_matrix(qp.A)
-    return lambda: qpsolvers.solve_qp(
-        p_mat,
-        qp.g,
-        G=g_mat,
-        h=h_vec,
-        A=a_mat,
-        b=qp.b,
-        solver="osqp",
-        eps_abs=eps,
-        eps_rel=0.0,
-        max_iter=200_000,
-        polish=True,
-        verbose=False,
-    )
+
+    def solve():
+        with warnings.catch_warnings():
+            # osqp 1.x announces API changes that qpsolvers does not pass through yet
+            warnings.simplefilter("ignore", PendingDeprecationWarning)
+            return qpsolvers.solve_qp(
+                p_mat,
+                qp.g,
+                G=g_mat,
+                h=h_vec,
+                A=a_mat,
+                b=qp.b,
+                solver="osqp",
+                eps_abs=eps,
+                eps_rel=0.0,
+                max_iter=200_000,
+                polishing=True,
+                verbose=False,
+            )
+
+    return solve
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -64,6 +72,7 @@ def run(args: argparse.Namespace) -> dict:
     robot = robots.load(args.robot)
     weights = planner.Weights.uniform(alpha=args.alpha, beta=args.beta, gamma=args.gamma)
     gait = planner.Gait(velocity=args.velocity)
+    planner.build_problem(robot, gait, weights)  # warm-up: first-call imports
     t0 = time.perf_counter()
     problem = planner.build_problem(robot, gait, weights)
     build_ms = 1e3 * (time.perf_counter() - t0)
