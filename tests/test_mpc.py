@@ -1,0 +1,211 @@
+"""The whole-body MPC closing the loop on G1 in PyBullet: standing under a push, stepping
+in place, the solver-failure fallback, settings validation, and the ``walk`` command."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+import planner
+import robots
+import sim
+import tune.cli
+import wbc
+import wbc._mpc
+
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+#: α = 1, β = γ = 0: the plan the MPC steps in place on (β = 70 falls at t ≈ 1.5 s).
+WEIGHTS = planner.Weights.uniform(alpha=1.0)
+_REAL = wbc._mpc.solve
+
+
+@pytest.fixture(scope="module")
+def g1():
+    return robots.load("g1")
+
+
+def _standing_gait(seconds: float) -> planner.Gait:
+    """Double support for ``seconds`` + 0.5 s before the single step a Gait must have."""
+    return planner.Gait(velocity=0.0, initial_double_support=seconds + 0.5,
+                        duration=seconds + 1.4, t_start_walk=0.0, t_stop_walk=0.0)
+
+
+def _planned_com(plan, t):
+    return np.array([plan.sample(float(s)).com_position for s in t])
+
+
+def _episode(robot, plan, duration, pushes=(), backend="pybullet"):
+    mpc = wbc.MPC(robot, plan)
+    with sim.make_backend(backend, robot) as b:
+        ep = sim.run_episode(b, mpc, duration=duration, pushes=pushes)
+    return mpc, ep
+
+
+@pytest.mark.slow
+def test_stands_5_s_under_a_sideways_push(g1):
+    plan = planner.plan(g1, _standing_gait(5.0), WEIGHTS)
+    push = sim.Push(force=(0.0, 30.0, 0.0), start=1.0, duration=0.2)
+    mpc, ep = _episode(g1, plan, 5.0, pushes=[push])
+    assert not ep.fell, ep.summary()
+    assert ep.duration == pytest.approx(5.0)
+    assert abs(ep.base_height[-1] - g1.q_standing[2]) < 0.03
+    err = np.linalg.norm(ep.com - _planned_com(plan, ep.t), axis=1)
+    assert err[-1] < 0.03 and err.max() < 0.03  # measured: 0.2 mm at the end, 2.7 mm max
+    # The push did move the robot: the CoM left the plan by more than a millimetre.
+    after = (ep.t > 1.0) & (ep.t < 2.0)
+    assert err[after].max() > 1e-3
+    assert mpc.stats.failures == 0 and mpc.stats.solves >= 240
+
+
+@pytest.mark.slow
+def test_steps_in_place_5_s(g1):
+    gait = planner.Gait(velocity=0.0, duration=5.5, t_start_walk=0.0, t_stop_walk=0.0)
+    plan = planner.plan(g1, gait, WEIGHTS)
+    assert plan.schedule.steps >= 8
+    mpc, ep = _episode(g1, plan, 5.0)
+    assert not ep.fell, ep.summary()
+    # Each foot is lifted at least 3 cm at some point (plan: 5 cm apex).
+    lift = ep.foot_position[:, :, 2].max(axis=0) - ep.foot_position[0, :, 2]
+    assert np.all(lift > 0.03), lift
+    # Both feet leave the ground (no stance force) at some point.
+    assert np.all((~ep.foot_contact).any(axis=0))
+    assert mpc.stats.solves >= 240
+    # CoM tracking bound: 2 cm (measured 3.5 mm max).
+    err = np.linalg.norm(ep.com - _planned_com(plan, ep.t), axis=1)
+    assert err.max() < 0.02, err.max()
+
+
+class _FailingTicks:
+    """Wraps the MPC: every solve (retries included) during the ticks in ``ticks`` (ms) fails,
+    alternately by raising LinAlgError (first) and by returning NaN controls (a diverged solve)."""
+
+    def __init__(self, mpc, ticks):
+        self.mpc, self.ticks, self.failing, self.failed_ticks = mpc, set(ticks), None, []
+
+    def solve(self, real):
+        def fake(*args, **kwargs):
+            if self.failing is None:
+                return real(*args, **kwargs)
+            if self.failing % 2:
+                raise np.linalg.LinAlgError("injected failure")
+            result = real(*args, **kwargs)
+            return dataclasses.replace(result, cost=float("nan"), us=result.us * np.nan)
+
+        return fake
+
+    def set_dt(self, dt):
+        self.mpc.set_dt(dt)
+
+    def reset(self, t, q, v):
+        self.mpc.reset(t, q, v)
+
+    def __call__(self, t, q, v):
+        tick = round(t * 1e3)
+        self.failing = len(self.failed_ticks) + 1 if tick in self.ticks else None
+        before = self.mpc.result
+        tau = self.mpc(t, q, v)
+        if self.failing is not None:
+            assert self.mpc.result is before  # the previous policy stays
+            self.failed_ticks.append(tick)
+        self.failing = None
+        return tau
+
+
+def test_solver_failure_keeps_the_previous_policy(g1, monkeypatch):
+    plan = planner.plan(g1, _standing_gait(1.0), WEIGHTS)
+    # One failing tick by hand: the re-solve at 80 ms raises in every retry.
+    mpc = wbc.MPC(g1, plan)
+    wrapper = _FailingTicks(mpc, ticks=[80])
+    monkeypatch.setattr(wbc._mpc, "solve", wrapper.solve(_REAL))
+    q, v = g1.q_standing.copy(), np.zeros(g1.nv)
+    wrapper.set_dt(1e-3)
+    wrapper.reset(0.0, q, v)
+    for tick in range(1, 80):  # re-solves at 20, 40, 60 ms succeed
+        wrapper(tick * 1e-3, q, v)
+    solves = mpc.stats.solves
+    tau_prev = wrapper(0.079, q, v)
+    tau = wrapper(0.080, q, v)
+    assert wrapper.failed_ticks == [80] and mpc.stats.failures == 1
+    assert mpc.stats.solves == solves  # no solve returned
+    # The previous policy, evaluated 1 ms further along its trajectory.
+    assert np.all(np.isfinite(tau)) and np.abs(tau - tau_prev).max() < 5.0
+    # The next re-solve (100 ms) succeeds again and replaces the policy.
+    for tick in range(81, 101):
+        wrapper(tick * 1e-3, q, v)
+    assert mpc.stats.solves > solves and mpc.stats.failures == 1
+
+    # A closed-loop second with 9 failed re-solves (every 100 ms) does not fall.
+    mpc = wbc.MPC(g1, plan)
+    wrapper = _FailingTicks(mpc, ticks=range(100, 1000, 100))
+    monkeypatch.setattr(wbc._mpc, "solve", wrapper.solve(_REAL))
+    with sim.make_backend("pybullet", g1) as b:
+        ep = sim.run_episode(b, wrapper, duration=1.0)
+    assert not ep.fell, ep.summary()
+    assert wrapper.failed_ticks == list(range(100, 1000, 100))
+    assert mpc.stats.failures == 9
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"horizon": -0.4}, "horizon"),
+        ({"knot_dt": 0.0}, "knot_dt"),
+        ({"horizon": 0.41}, "horizon"),
+        ({"replan_period": 0.04}, "replan_period"),
+        ({"iterations": 0}, "iterations"),
+        ({"initial_iterations": 2.5}, "initial_iterations"),
+        ({"max_solve_time": -1.0}, "max_solve_time"),
+        ({"touchdown_height": 0}, "touchdown_height"),
+    ],
+)
+def test_settings_validation_names_the_field(kwargs, field):
+    with pytest.raises(wbc.WBCError, match=field):
+        wbc.MPCSettings(**kwargs)
+    assert issubclass(wbc.WBCError, ValueError)
+
+
+def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
+    out = tmp_path / "walk"
+    code = tune.cli.main([
+        "walk", "--velocity", "0", "--duration", "1.5", "--push", "0,20,0@0.5:0.1",
+        "--friction", "0.8", "--beta", "0", "--out", str(out), "--json",
+    ])
+    assert code == 0
+    result = json.loads(capsys.readouterr().out)
+    for key in ("fell", "fall_time", "tracking", "final_com_height", "wall_s", "rtf", "cost"):
+        assert key in result
+    assert result["fell"] is False and result["fall_time"] is None
+    assert result["friction"] == 0.8 and result["pushes"][0]["force"] == [0.0, 20.0, 0.0]
+    assert 0.0 <= result["tracking"] < 0.05  # v_des = 0: only the sway
+    assert abs(result["final_com_height"] - 0.68) < 0.03
+    for name in ("episode.npz", "plan.json", "summary.json", "com_velocity.png",
+                 "footsteps.png", "rcof.png"):
+        assert (out / name).stat().st_size > 0, name
+    ep = sim.Episode.load(out / "episode.npz")
+    assert ep.duration == pytest.approx(1.5) and not ep.fell
+    assert json.loads((out / "summary.json").read_text())["tracking"] == result["tracking"]
+
+
+@pytest.mark.parametrize(
+    ("args", "bad"),
+    [
+        (["--push", "0,60@4.9:0.2"], "0,60@4.9:0.2"),
+        (["--push", "0,60,0@4.9"], "0,60,0@4.9"),
+        (["--push", "0,60,0@4.9:0"], "0,60,0@4.9:0"),
+        (["--friction", "-0.1"], "-0.1"),
+        (["--sim", "gazebo"], "gazebo"),
+        (["--robot", "atlas"], "atlas"),
+    ],
+)
+def test_walk_command_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, bad):
+    out = tmp_path / "walk"
+    assert tune.cli.main(["walk", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and bad in err
+    if "--sim" in args:
+        assert "pybullet" in err and "mujoco" in err
+    if "--robot" in args:
+        assert "g1" in err
+    assert not out.exists()

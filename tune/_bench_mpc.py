@@ -1,0 +1,170 @@
+"""Real-time factor of the whole-body MPC walking in the simulator, split by where time goes.
+
+The RTF is wall seconds per simulated second on one core (run with
+``OMP_NUM_THREADS=1``). ``solver_s`` is the wall time inside the iLQG solves
+(``MPCStats.solve_time``, linearization included), ``linearization_s`` its part in
+``calc_diff``, ``policy_s`` the Riccati feedback evaluations between solves, ``sim_s``
+the wall time inside ``Backend.step`` (the simulator alone, pushes included), and
+``other_s`` the rest of the loop (state and contact read-out, CoM, logging, torque
+assembly).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+from ._errors import TuneError
+from ._scenario import Simulator
+
+
+class MPCEpisode(NamedTuple):
+    """What `run_mpc_episode` returns."""
+
+    plan: Any  # planner.Plan
+    controller: Any  # wbc.MPC
+    episode: Any  # sim.Episode
+    sim_s: float  # [s] wall time inside Backend.step
+
+
+class _TimedStep:
+    """Wraps a backend's ``step`` to add up the wall time spent in it."""
+
+    def __init__(self, step: Callable) -> None:
+        self._step = step
+        self.total = 0.0  # [s]
+
+    def __call__(self, tau):
+        t0 = time.perf_counter()
+        try:
+            return self._step(tau)
+        finally:
+            self.total += time.perf_counter() - t0
+
+
+def run_mpc_episode(
+    robot: Any,
+    gait: Any,
+    weights: Any,
+    *,
+    duration: float,
+    pushes: Sequence[Any] = (),
+    friction: float = 1.0,
+    backend: Simulator | str = Simulator.PYBULLET,
+    mu_max: float = 0.4,
+    seed: int = 0,
+    settings: Any = None,
+    progress: Callable[[float, float], None] | None = None,
+) -> MPCEpisode:
+    """plan → `wbc.MPC` → `sim.run_episode`, keeping the controller and the simulator time.
+
+    Like `tune.run_walk` with the MPC, but it also returns the controller (for its
+    `MPCStats`), times ``Backend.step`` and forwards a progress callback.
+
+    Args:
+        robot: a `robots.Robot`.
+        gait, weights: the `planner.Gait` and `planner.Weights`.
+        duration: simulated time. [s]
+        pushes: `sim.Push` items.
+        friction: ground friction coefficient of the simulator.
+        backend: the simulator.
+        mu_max: the planner's friction limit.
+        seed: the episode seed.
+        settings: `wbc.MPCSettings`, or None for the defaults.
+        progress: ``progress(t, duration)``, called about a hundred times.
+
+    Raises:
+        planner.PlannerError: infeasible plan.
+        TuneError: the MPC is not available.
+    """
+    import planner
+    import sim
+    import wbc
+
+    if not hasattr(wbc, "MPC"):
+        raise TuneError("the walking controller wbc.MPC is not available in this build")
+    simulator = Simulator(backend) if isinstance(backend, str) else backend
+    plan = planner.plan(robot, gait, weights, mu_max=mu_max)
+    mpc = wbc.MPC(robot, plan, settings or wbc.MPCSettings())
+    with sim.make_backend(simulator.value, robot) as b:
+        timed = _TimedStep(b.step)
+        b.step = timed  # our own backend instance: the runner calls b.step(tau)
+        episode = sim.run_episode(
+            b, mpc, duration=float(duration), pushes=tuple(pushes), friction=friction,
+            seed=seed, progress=progress,
+        )
+    return MPCEpisode(plan, mpc, episode, timed.total)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from ._cmd_plan import add_weight_arguments
+
+    parser.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
+    parser.add_argument("--sim", default="pybullet",
+                        help="simulator: pybullet or mujoco (default: pybullet)")
+    parser.add_argument("--velocity", type=float, default=0.5,
+                        help="v_des of the walk [m/s] (default: 0.5; 0 = step in place)")
+    parser.add_argument("--duration", type=float, default=10.0,
+                        help="simulated seconds (default: 10)")
+    parser.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit")
+    add_weight_arguments(parser)
+
+
+def _check(args: argparse.Namespace) -> tuple[Any, Simulator]:
+    from ._cmd_walk import parse_robot, parse_simulator
+
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise TuneError(f"--duration must be > 0 s, got {args.duration:g}")
+    simulator = parse_simulator(args.sim)
+    return parse_robot(args.robot), simulator
+
+
+def run(args: argparse.Namespace) -> dict:
+    """The walk of the paper (step in place, walk at --velocity, step in place) under the
+    default `wbc.MPCSettings`, without pushes, on ground of friction 1."""
+    from ._cmd_plan import weights_from_args
+
+    robot, simulator = _check(args)
+    import planner
+
+    t_start = min(2.0, args.duration / 5)
+    gait = planner.Gait(velocity=args.velocity, duration=args.duration, t_start_walk=t_start,
+                        t_stop_walk=args.duration - t_start)
+    r = run_mpc_episode(robot, gait, weights_from_args(args), duration=args.duration,
+                        backend=simulator, mu_max=args.mu_max)
+    ep, stats = r.episode, r.controller.stats
+    simulated = ep.duration
+    wall = ep.wall_s
+    per = (lambda x: x / simulated) if simulated > 0 else (lambda x: math.nan)
+    out = {
+        "robot": robot.name,
+        "sim": simulator.value,
+        "velocity": args.velocity,
+        "duration_requested": args.duration,
+        "fell": bool(ep.fell),
+        "fall_time": None if not ep.fell else float(ep.fall_time),
+        "simulated_s": simulated,
+        "wall_s": wall,
+        "rtf": per(wall),
+        "solver_s": stats.solve_time,
+        "linearization_s": stats.linearization_time,
+        "policy_s": stats.policy_time,
+        "sim_s": r.sim_s,
+        "other_s": wall - stats.solve_time - stats.policy_time - r.sim_s,
+        "solver_rtf": per(stats.solve_time),
+        "linearization_rtf": per(stats.linearization_time),
+        "sim_rtf": per(r.sim_s),
+        "solves": stats.solves,
+        "iterations": stats.iterations,
+        "failures": stats.failures,
+        "late_touchdowns": stats.late_touchdowns,
+        "ms_per_solve": 1e3 * stats.solve_time / stats.solves if stats.solves else math.nan,
+        "knots": r.controller.settings.knots,
+    }
+    # Keep the MPC settings that shape the cost of a solve next to the figures.
+    s = r.controller.settings
+    out["mpc"] = {k: getattr(s, k) for k in ("horizon", "knot_dt", "replan_period", "iterations")}
+    return out

@@ -1,0 +1,224 @@
+"""``robustwalk walk``: one closed-loop episode (plan → MPC → simulator), its log and figures."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+from ._errors import TuneError
+from ._scenario import Scenario, Simulator
+
+#: ``FX,FY,FZ@START:DURATION`` (N, s).
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_PUSH = re.compile(
+    rf"^\s*({_NUMBER}),({_NUMBER}),({_NUMBER})@({_NUMBER}):({_NUMBER})\s*$"
+)
+_PUSH_FORM = "FX,FY,FZ@START:DURATION (N on the torso, s), e.g. 0,60,0@4.9:0.2"
+
+#: λ and the height threshold of J (eq. 2): the scenario defaults, so that `cost`
+#: matches what `robustwalk tune` would score.
+_LAMBDA = Scenario.__dataclass_fields__["lambda_"].default
+_THRESHOLD = Scenario.__dataclass_fields__["fall_threshold"].default
+
+
+def parse_push(text: str) -> Any:
+    """A ``--push`` value as a `sim.Push` on the robot's torso.
+
+    Raises:
+        TuneError: not of the form `_PUSH_FORM`, a negative start or a duration <= 0.
+    """
+    import sim
+
+    m = _PUSH.match(text)
+    if m is None:
+        raise TuneError(f"bad --push {text!r}: expected {_PUSH_FORM}")
+    fx, fy, fz, start, duration = (float(g) for g in m.groups())
+    if start < 0 or duration <= 0:
+        raise TuneError(f"bad --push {text!r}: START must be >= 0 and DURATION > 0 s")
+    return sim.Push(force=(fx, fy, fz), start=start, duration=duration)
+
+
+def parse_robot(name: str) -> Any:
+    """The built-in robot ``name``, or a `TuneError` listing the valid names."""
+    import robots
+
+    if name not in robots.ROBOTS:
+        raise TuneError(f"unknown --robot {name!r}; valid: {', '.join(sorted(robots.ROBOTS))}")
+    return robots.load(name)
+
+
+def parse_simulator(name: str) -> Simulator:
+    """The `Simulator` named ``name``, or a `TuneError` listing the valid names."""
+    try:
+        return Simulator(name)
+    except ValueError:
+        valid = ", ".join(s.value for s in Simulator)
+        raise TuneError(f"unknown --sim {name!r}; valid: {valid}") from None
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from ._cmd_plan import add_weight_arguments
+
+    p = subparsers.add_parser(
+        "walk",
+        help="simulate one walk under the MPC and write its log and figures",
+        description="Plan the paper's walk (step in place, walk at --velocity, step in place) "
+        "with the weights given, track it with the whole-body MPC in the simulator under "
+        "the pushes and the ground friction given, and write DIR/episode.npz, plan.json, "
+        "summary.json, com_velocity.png, footsteps.png and rcof.png.",
+    )
+    p.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
+    p.add_argument("--velocity", type=float, default=0.5, help="v_des [m/s] (default 0.5)")
+    add_weight_arguments(p)
+    p.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit (0.4)")
+    p.add_argument("--duration", type=float, default=10.0, help="walk duration [s] (10)")
+    p.add_argument("--t-start", type=float, default=None,
+                   help="start walking at [s] (default min(2, duration / 5))")
+    p.add_argument("--t-stop", type=float, default=None,
+                   help="stop walking at [s] (default duration − t-start)")
+    p.add_argument("--push", action="append", default=[], metavar="FX,FY,FZ@START:DURATION",
+                   help="a push on the torso, world frame [N] from START for DURATION [s]; "
+                   "repeatable")
+    p.add_argument("--friction", type=float, default=1.0, help="ground friction μ (default 1)")
+    p.add_argument("--sim", default="pybullet", help="simulator: pybullet or mujoco")
+    p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    p.add_argument("--out", type=Path, default=Path("runs/walk"), help="output directory")
+    p.add_argument("--no-figures", action="store_true", help="write the log only")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=run)
+
+
+def tracking_cost(episode: Any, plan: Any, gait: Any, duration: float) -> Any:
+    """J(δ) of the episode and its parts, as `robustwalk tune` scores it (`walk_cost`)."""
+    import numpy as np
+
+    from ._objective import walk_cost
+    from ._walk import episode_arrays
+
+    def v_des(ts: np.ndarray) -> np.ndarray:
+        ts = np.atleast_1d(ts)
+        out = np.zeros((ts.size, 2))
+        out[:, 0] = [gait.velocity_reference(float(s)) for s in ts]
+        return out
+
+    log = episode_arrays(episode)
+    return walk_cost(
+        log["t"], log["com_vel"][:, :2], v_des, duration=duration,
+        h_final=float(log["com"][-1, 2]) if len(log["com"]) else math.nan,
+        h_des=float(plan.com_height), lambda_=_LAMBDA, threshold=_THRESHOLD,
+        fell=bool(episode.fell),
+    )
+
+
+def save_walk_figures(plan: Any, episode: Any, directory: Path, *, dpi: int = 120) -> list[Path]:
+    """com_velocity.png, footsteps.png and rcof.png: the plan with the measured data."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from planner.plots import plot_com_velocity, plot_footsteps, plot_rcof
+
+    # Every 10th sample (10 ms at 1 kHz) is plenty for a figure.
+    sl = slice(None, None, 10)
+    t, com, vel = episode.t[sl], episode.com[sl, :2], episode.com_vel[sl, :2]
+    figures = (
+        ("com_velocity.png", (8, 3.8),
+         lambda ax: plot_com_velocity(plan, ax, measured_t=t, measured_velocity=vel)),
+        ("footsteps.png", (11, 3.8),
+         lambda ax: plot_footsteps(plan, ax, measured_zmp=episode.zmp[sl], measured_com=com)),
+        ("rcof.png", (8, 3.8),
+         lambda ax: plot_rcof(plan, ax, measured_t=t, measured_rcof=episode.rcof[sl],
+                              friction=episode.friction)),
+    )
+    out = []
+    for name, size, draw in figures:
+        fig, ax = plt.subplots(figsize=size)
+        draw(ax)
+        if episode.fell and name != "footsteps.png":
+            ax.axvline(episode.fall_time, color="black", linewidth=0.8, label="fall")
+        fig.tight_layout()
+        path = directory / name
+        fig.savefig(path, dpi=dpi)
+        plt.close(fig)
+        out.append(path)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ._bench_mpc import run_mpc_episode
+    from ._cmd_plan import gait_from_args, weights_from_args
+
+    # Validate everything, and plan, before anything is written.
+    pushes = [parse_push(text) for text in args.push]
+    if not (math.isfinite(args.friction) and args.friction > 0):
+        raise TuneError(f"bad --friction {args.friction:g}: the ground's μ must be > 0")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise TuneError(f"bad --duration {args.duration:g}: must be > 0 s")
+    simulator = parse_simulator(args.sim)
+    robot = parse_robot(args.robot)
+    weights = weights_from_args(args)
+    gait = gait_from_args(args)
+
+    with tqdm(total=round(args.duration, 3), unit="s", desc="walk", disable=None,
+              file=sys.stderr, bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<"
+              "{remaining}]") as bar:
+
+        def progress(t: float, _duration: float) -> None:
+            bar.update(t - bar.n)
+
+        result = run_mpc_episode(
+            robot, gait, weights, duration=args.duration, pushes=pushes,
+            friction=args.friction, backend=simulator, mu_max=args.mu_max, seed=args.seed,
+            progress=progress,
+        )
+    plan, episode, stats = result.plan, result.episode, result.controller.stats
+    parts = tracking_cost(episode, plan, gait, args.duration)
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "plan.json", out / "episode.npz", out / "summary.json"]
+    files[0].write_text(plan.to_json())
+    episode.save(files[1])
+    if not args.no_figures:
+        files += save_walk_figures(plan, episode, out)
+    summary = episode.summary()
+    summary.update(
+        tracking=parts.tracking,
+        cost=parts.cost,
+        penalty=parts.penalty,
+        v_des=gait.velocity,
+        weights={"alpha": list(weights.alpha), "beta": list(weights.beta),
+                 "gamma": list(weights.gamma)},
+        mu_max=args.mu_max,
+        sim_s=result.sim_s,
+        mpc={"solves": stats.solves, "failures": stats.failures,
+             "iterations": stats.iterations, "solve_s": stats.solve_time,
+             "linearization_s": stats.linearization_time, "policy_s": stats.policy_time,
+             "late_touchdowns": stats.late_touchdowns},
+        files=[str(f) for f in files],
+    )
+    files[2].write_text(json.dumps(summary, indent=2))
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    if episode.fell:
+        status = f"FELL at {episode.fall_time:.3f} s ({episode.fall_reason.value})"
+    else:
+        status = f"walked {episode.duration:g} s without falling"
+    print(f"walk      {robot.name} in {simulator.value}: {status}")
+    print(f"tracking  Σ‖v − v_des‖² dt = {parts.tracking:.4g} m²/s  (J = {parts.cost:.4g})")
+    print(f"CoM       final height {summary['final_com_height']:.3f} m "
+          f"(plan {plan.com_height:.3f} m); max RCoF {summary['max_rcof'] or math.nan:.3f} "
+          f"(ground μ {args.friction:g})")
+    print(f"time      {episode.wall_s:.1f} s wall, RTF {summary['rtf']:.2f}; "
+          f"{stats.solves} solves, {stats.failures} failed")
+    print("files     " + ", ".join(summary["files"]))
+    return 0
