@@ -23,6 +23,7 @@ from ._objective import (
 )
 from ._optimize import OptimizeResult, Progress, load_run, optimize
 from ._presets import PRESETS
+from ._report import report_summary, write_replay_html, write_report
 from ._scenario import (
     ControllerKind,
     ObjectiveKind,
@@ -69,8 +70,11 @@ __all__ = [
     "make_objective",
     "mpc_available",
     "optimize",
+    "report_summary",
     "run_walk",
     "scenario_from_dict",
     "scenario_to_toml",
     "walk_cost",
+    "write_replay_html",
+    "write_report",
 ]

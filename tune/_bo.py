@@ -8,6 +8,7 @@ points as ``{weight name: float}`` dicts.
 from __future__ import annotations
 
 import logging
+import time
 import warnings
 from collections.abc import Mapping, Sequence
 
@@ -55,15 +56,19 @@ class BayesianOptimizer:
             random_state=int(seed),
         )
         self.told = 0
+        #: Wall time spent in ask and tell (the optimizer's own overhead). [s]
+        self.seconds = 0.0
 
     def ask(self, n: int) -> list[dict[str, float]]:
         """The next ``n`` points to evaluate (a constant-liar batch when n > 1)."""
         if n < 1:
             return []
+        t0 = time.perf_counter()
         with warnings.catch_warnings():
             # skopt warns when a proposal repeats an evaluated point; that is harmless.
             warnings.simplefilter("ignore", UserWarning)
             xs = self._opt.ask(n_points=n) if n > 1 else [self._opt.ask()]
+        self.seconds += time.perf_counter() - t0
         return [self._point(x) for x in xs]
 
     def tell(self, points: Sequence[Mapping[str, float]], costs: Sequence[float]) -> None:
@@ -74,9 +79,11 @@ class BayesianOptimizer:
         ys = [float(c) for c in costs]
         if not all(np.isfinite(ys)):
             raise ValueError(f"costs must be finite, got {ys}")
+        t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
             self._opt.tell(xs, ys)
+        self.seconds += time.perf_counter() - t0
         self.told += len(xs)
 
     def _point(self, x: Sequence[float]) -> dict[str, float]:

@@ -33,7 +33,7 @@ from ._errors import TuneError
 from ._executors import EvaluationPool, PendingEvaluation, run_batch
 from ._objective import Evaluation, Objective, evaluation_seed, make_objective
 from ._scenario import ControllerKind, ObjectiveKind, Scenario, scenario_from_dict
-from ._store import DB_NAME, Record, RunStore
+from ._store import DB_NAME, TMP_SUFFIX, Record, RunStore
 from ._walk import mpc_available
 
 __all__ = ["OptimizeResult", "Progress", "load_run", "optimize"]
@@ -66,6 +66,9 @@ class OptimizeResult:
         best_cost: its J.
         best_call: its call index.
         history: every finished evaluation, by call index.
+        timings: wall times of this session (0 for a run only loaded): ``run_s``,
+            ``optimizer_s`` (ask + tell, replay included), ``evaluations_s`` (sum of the
+            evaluations' own wall times). [s]
     """
 
     run_dir: Path
@@ -75,6 +78,7 @@ class OptimizeResult:
     best_cost: float
     best_call: int
     history: tuple[Record, ...]
+    timings: dict[str, float] = dataclasses.field(default_factory=dict)
 
     @property
     def costs(self) -> np.ndarray:
@@ -142,6 +146,7 @@ def optimize(
     store, scenario, run_seed, n_initial = _open_run(
         run_dir, scenario, resume=resume, seed=seed, initial_points=initial_points
     )
+    t_run = time.perf_counter()
     try:
         total = calls if calls is not None else scenario.calls
         store.set_meta({"calls": max(total, store.meta().get("calls", 0))})
@@ -149,7 +154,7 @@ def optimize(
             objective = make_objective(scenario, seed=run_seed, run_dir=run_dir)
         with EvaluationPool(workers=workers, dask=dask, executor=executor) as pool:
             _log.info("tuning %s in %s on %s", scenario.name, run_dir, pool.description)
-            _loop(
+            bo_seconds, eval_seconds = _loop(
                 store,
                 pool,
                 objective,
@@ -161,7 +166,13 @@ def optimize(
                 workers=workers,
                 callback=callback,
             )
-        return _result(run_dir, store, scenario, run_seed)
+        result = _result(run_dir, store, scenario, run_seed)
+        timings = {
+            "run_s": time.perf_counter() - t_run,
+            "optimizer_s": bo_seconds,
+            "evaluations_s": eval_seconds,
+        }
+        return dataclasses.replace(result, timings=timings)
     finally:
         store.close()
 
@@ -194,6 +205,9 @@ def _open_run(
         return store, stored, run_seed, n_initial
     if scenario is None:
         raise TuneError("optimize needs a scenario (or resume=True with an existing run)")
+    if run_dir.is_dir():
+        # A run killed while creating its database leaves only that: start afresh.
+        (run_dir / (DB_NAME + TMP_SUFFIX)).unlink(missing_ok=True)
     if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
         raise TuneError(
             f"run directory {run_dir} exists and is not empty; pass --resume to continue "
@@ -205,18 +219,19 @@ def _open_run(
         raise TuneError(f"seed must be >= 0, got {run_seed}")
     n_initial = scenario.initial_points if initial_points is None else int(initial_points)
     run_dir.mkdir(parents=True, exist_ok=True)
-    store = RunStore(db, create=True)
     from robots import __version__
 
-    store.set_meta(
-        {
+    store = RunStore(
+        db,
+        create=True,
+        meta={
             "format": _FORMAT,
             "version": __version__,
             "scenario": scenario.to_dict(),
             "seed": run_seed,
             "initial_points": n_initial,
             "created": time.time(),
-        }
+        },
     )
     return store, scenario, run_seed, n_initial
 
@@ -245,7 +260,8 @@ def _loop(
     total: int,
     workers: int,
     callback: Callable[[Progress], None] | None,
-) -> None:
+) -> tuple[float, float]:
+    """The BO loop; returns (optimizer seconds, evaluation seconds) of this session."""
     bo = BayesianOptimizer(scenario.weights, initial_points=initial_points, seed=seed)
     by_batch: dict[int, list[Record]] = {}
     for r in store.records():
@@ -253,6 +269,7 @@ def _loop(
     done = {r.call: r for rs in by_batch.values() for r in rs if r.finished}
     best = min((r.cost for r in done.values()), default=float("inf"))
     next_call, batch = 0, 0
+    eval_seconds = 0.0
     while next_call < total or batch in by_batch:
         stored = by_batch.get(batch)
         n = len(stored) if stored else min(workers, total - next_call)
@@ -288,7 +305,8 @@ def _loop(
         if todo:
 
             def finished(it: PendingEvaluation, ev: Evaluation, attempts: int) -> None:
-                nonlocal best
+                nonlocal best, eval_seconds
+                eval_seconds += ev.wall_time
                 episode = _save_trace(run_dir, it.call, ev)
                 store.finish(it.call, ev, attempts=attempts, episode=episode)
                 record = next(r for r in store.records() if r.call == it.call)
@@ -309,6 +327,7 @@ def _loop(
         bo.tell(points, [done[c].cost for c in calls])
         next_call += n
         batch += 1
+    return bo.seconds, eval_seconds
 
 
 def _save_trace(run_dir: Path, call: int, evaluation: Evaluation) -> str | None:

@@ -328,16 +328,16 @@ def write_replay_html(robot_name: str, trace: dict[str, np.ndarray], path: str |
     frames = np.arange(t[0], t[-1] + 1e-9, 1.0 / REPLAY_FPS)
     idx = np.clip(np.searchsorted(t, frames), 0, len(t) - 1)
     dirs = [str(d) for d in robot.package_dirs]
-    visual = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL, dirs)
-    collision = pin.buildGeomFromUrdf(
-        robot.model, str(robot.urdf_path), pin.GeometryType.COLLISION, dirs
+    visual = pin.buildGeomFromUrdf(
+        robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL, package_dirs=dirs
     )
     # meshcat prints the server URL: keep the library quiet.
     with contextlib.redirect_stdout(io.StringIO()):
         vis = meshcat.Visualizer()
     proc = getattr(vis.window, "server_proc", None)
     try:
-        viz = MeshcatVisualizer(robot.model, collision, visual)
+        # Visual meshes only: the collision geometry would double the file for nothing.
+        viz = MeshcatVisualizer(robot.model, pin.GeometryModel(), visual)
         viz.initViewer(viewer=vis)
         viz.loadViewerModel(rootNodeName=robot.name)
         anim = meshcat.animation.Animation(default_framerate=REPLAY_FPS)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sqlite3
 import time
 from collections.abc import Iterable, Mapping
@@ -21,6 +22,8 @@ from ._objective import EvalStatus, Evaluation
 __all__ = ["DB_NAME", "Record", "RunStore"]
 
 DB_NAME = "run.sqlite"
+#: Suffix of the database while it is being created.
+TMP_SUFFIX = ".creating"
 #: Status of a proposed evaluation that has not finished (yet).
 PENDING = "pending"
 _SCHEMA = """
@@ -106,21 +109,41 @@ class RunStore:
         create: create it (it must not exist) rather than open an existing one.
     """
 
-    def __init__(self, path: str | Path, *, create: bool) -> None:
+    def __init__(
+        self, path: str | Path, *, create: bool, meta: Mapping[str, Any] | None = None
+    ) -> None:
         self.path = Path(path)
-        if create and self.path.exists():
-            raise TuneError(f"{self.path} already exists")
-        if not create and not self.path.is_file():
+        if create:
+            if self.path.exists():
+                raise TuneError(f"{self.path} already exists")
+            self._create(meta or {})
+        elif not self.path.is_file():
             raise TuneError(f"{self.path}: no run database there")
         self._db = sqlite3.connect(self.path, isolation_level=None, timeout=30.0)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=FULL")
-        if create:
-            self._db.executescript(_SCHEMA)
-        else:
-            tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master")}
-            if not {"meta", "evaluations", "events"} <= tables:
-                raise TuneError(f"{self.path} is not a robustwalk run database")
+        tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master")}
+        if not {"meta", "evaluations", "events"} <= tables:
+            self._db.close()
+            raise TuneError(f"{self.path} is not a robustwalk run database")
+
+    def _create(self, meta: Mapping[str, Any]) -> None:
+        """Build the schema and meta under a temporary name, then rename: a database
+        that exists is complete, even if the process is killed while creating it."""
+        tmp = self.path.with_name(self.path.name + TMP_SUFFIX)
+        tmp.unlink(missing_ok=True)
+        db = sqlite3.connect(tmp, isolation_level=None)
+        try:
+            db.executescript(_SCHEMA)
+            db.execute("BEGIN")
+            db.executemany(
+                "INSERT INTO meta (key, value) VALUES (?, ?)",
+                [(k, json.dumps(v)) for k, v in meta.items()],
+            )
+            db.execute("COMMIT")
+        finally:
+            db.close()
+        os.replace(tmp, self.path)
 
     def close(self) -> None:
         self._db.close()

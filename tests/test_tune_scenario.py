@@ -1,0 +1,187 @@
+"""Scenarios: presets, TOML round trip, and a clear error for every bad file."""
+
+import subprocess
+import sys
+
+import pytest
+
+import tune
+from tune import TuneError
+
+PRESET_NAMES = [
+    "s1-nominal",
+    "s1-push",
+    "s1-slip",
+    "s2-nominal",
+    "s2-push",
+    "s2-slip",
+    "s2-push-slip",
+    "s3-nominal",
+    "s3-push",
+    "s3-slip",
+    "s3-push-slip",
+]
+
+
+def test_presets_are_the_papers_cases():
+    assert list(tune.PRESETS) == PRESET_NAMES
+    push = tune.load_scenario("s2-push")
+    assert [p.force for p in push.pushes] == [(50.0, 75.0, 0.0), (-75.0, -65.0, 0.0)]
+    assert [p.start for p in push.pushes] == [3.1, 6.1]
+    assert all(p.duration == 0.2 for p in push.pushes)
+    assert push.friction == 1.0 and push.mu_max == 0.4
+    assert push.weights.tuned == ("beta", "gamma")
+    assert push.weights.start == {"beta": 1000.0, "gamma": 1000.0}
+    assert push.weights.bounds == {"beta": (0.0, 1000.0), "gamma": (0.0, 1000.0)}
+    assert push.weights.fixed == {"alpha": 1.0}
+    assert tune.PRESETS["s2-slip"].friction == 0.1
+    both = tune.PRESETS["s2-push-slip"]
+    assert both.friction == 0.15 and both.pushes == push.pushes
+    s1 = tune.PRESETS["s1-push"]
+    assert s1.pushes[0].force == (0.0, 60.0, 0.0) and s1.pushes[0].start == 4.9
+    assert tune.PRESETS["s1-slip"].friction == 0.15
+    s3 = tune.PRESETS["s3-push-slip"]
+    assert len(s3.weights.tuned) == 6
+    assert s3.weights.bounds["alpha_x"] == (1.0, 100.0)
+    assert s3.weights.bounds["gamma_y"] == (0.0, 1000.0)
+    assert s3.weights.start["alpha_y"] == 1.0 and s3.weights.start["beta_x"] == 1000.0
+    assert s3.friction == 0.15 and s3.pushes == push.pushes
+
+
+@pytest.mark.parametrize("name", PRESET_NAMES)
+def test_every_preset_makes_a_planner_gait_and_weights(name):
+    s = tune.PRESETS[name]
+    gait = s.make_gait()
+    assert gait.velocity == 1.0 and gait.duration >= s.duration
+    w = s.weights.to_planner(s.weights.start_point())
+    assert w.alpha[0] >= 1.0
+
+
+def test_per_axis_weights_map_to_planner_pairs():
+    space = tune.PRESETS["s3-push"].weights
+    point = dict(zip(space.tuned, [2.0, 3.0, 10.0, 20.0, 30.0, 40.0], strict=True))
+    w = space.to_planner(point)
+    assert w.alpha == (2.0, 3.0) and w.beta == (10.0, 20.0) and w.gamma == (30.0, 40.0)
+    two = tune.PRESETS["s2-push"].weights.to_planner({"beta": 5.0, "gamma": 7.0})
+    assert two.alpha == (1.0, 1.0) and two.beta == (5.0, 5.0) and two.gamma == (7.0, 7.0)
+    with pytest.raises(TuneError, match="outside its bounds"):
+        tune.PRESETS["s2-push"].weights.per_axis({"beta": 1001.0, "gamma": 0.0})
+
+
+@pytest.mark.parametrize("name", ["s2-push-slip", "s3-slip"])
+def test_toml_round_trip(tmp_path, name):
+    s = tune.PRESETS[name]
+    path = tmp_path / "s.toml"
+    path.write_text(tune.scenario_to_toml(s))
+    assert tune.load_scenario(path) == s
+
+
+GOOD = """
+name = "mine"
+duration = 2.0
+[[pushes]]
+force = [0.0, 10.0, 0.0]
+start = 0.5
+duration = 0.2
+[[pushes]]
+force = [0.0, 10.0, 0.0]
+start = 1.0
+duration = 0.2
+[weights]
+tuned = ["beta", "gamma"]
+bounds = { beta = [0, 1000], gamma = [0, 1000] }
+start = { beta = 1000, gamma = 1000 }
+fixed = { alpha = 1 }
+"""
+
+
+def _bad(good: str, old: str, new: str) -> str:
+    assert old in good
+    return good.replace(old, new, 1)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("duration = 2.0", "duraton = 2.0", r"duraton: unknown key \(did you mean 'duration'\?\)"),
+        ("duration = 2.0", 'duration = "two"', r"duration: expected a number, got 'two'"),
+        ("duration = 2.0", "duration = -2.0", r"duration: must be > 0, got -2"),
+        (
+            "start = 1.0\nduration = 0.2",
+            "start = 1.0\nduration = -0.2",
+            r"pushes\[1\]\.duration: must be > 0, got -0.2",
+        ),
+        ("force = [0.0, 10.0, 0.0]", "force = [0.0, 10.0]", r"pushes\[0\]\.force: expected 3"),
+        ("start = 0.5", "start = 0.5\nlnk = 'x'", r"pushes\[0\]\.lnk: unknown key"),
+        ("start = 0.5", "start = 5.0", r"pushes\[0\]\.start: 5 s is not within the episode"),
+        (
+            "start = { beta = 1000",
+            "start = { beta = 2000",
+            r"weights\.start\.beta: start 2000 is outside the bounds \[0, 1000\]",
+        ),
+        (
+            "beta = [0, 1000]",
+            "beta = [10, 5]",
+            r"weights\.bounds\.beta: high must exceed low, got \[10, 5\]",
+        ),
+        ('tuned = ["beta", "gamma"]', 'tuned = ["beta", "gama"]', r"weights\.tuned\[1\]: unknown"),
+        ("fixed = { alpha = 1 }", "fixed = { alpha = 1, beta = 2 }", r"weights\.fixed\.beta: is"),
+        ("fixed = { alpha = 1 }", "fixed = { beta_x = 1 }", r"weights: .beta. is given both"),
+        ('name = "mine"', 'name = "mine"\nbackend = "gazebo"', r"backend: unknown value 'gazebo'"),
+        ('name = "mine"', 'name = "mine"\nseed = 1.5', r"seed: expected an integer, got 1.5"),
+        (
+            "fixed = { alpha = 1 }",
+            'fixed = {}\n[objective]\nkind = "x"',
+            r"objective\.kind: unknown",
+        ),
+        ('name = "mine"', "", r"name: missing"),
+        ("duration = 2.0", "duration = [", r"not valid TOML"),
+    ],
+)
+def test_bad_scenario_files_name_the_field(tmp_path, old, new, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(_bad(GOOD, old, new))
+    with pytest.raises(TuneError, match=message) as info:
+        tune.load_scenario(path)
+    assert str(path) in str(info.value)
+
+
+def test_good_file_and_gait_errors(tmp_path):
+    path = tmp_path / "good.toml"
+    path.write_text(GOOD)
+    s = tune.load_scenario(path)
+    assert s.name == "mine" and len(s.pushes) == 2 and s.weights.start["beta"] == 1000.0
+    bad_gait = s.replace(gait={"velocty": 1.0})
+    with pytest.raises(TuneError, match=r"gait\.velocty: unknown key \(did you mean 'velocity'"):
+        bad_gait.make_gait()
+    with pytest.raises(TuneError, match=r"gait: .*t_stop_walk"):
+        s.replace(gait={"t_stop_walk": 20.0}).make_gait()
+    assert s.replace(gait={"first_swing": "left"}).make_gait().first_swing.value == "left"
+
+
+def test_unknown_preset_lists_the_presets():
+    with pytest.raises(TuneError, match=r"unknown scenario 's2-psh' \(did you mean 's2-push'\?\)"):
+        tune.load_scenario("s2-psh")
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "tune.cli", *args], capture_output=True, text=True, timeout=120
+    )
+
+
+def test_cli_scenarios_lists_every_preset_and_prints_toml(tmp_path):
+    out = _cli("scenarios")
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert [line.split()[0] for line in lines] == PRESET_NAMES
+    assert all(len(line.split(None, 1)[1]) > 10 for line in lines)
+    toml = _cli("scenarios", "--toml", "s3-push")
+    assert toml.returncode == 0
+    (tmp_path / "s.toml").write_text(toml.stdout)
+    assert tune.load_scenario(tmp_path / "s.toml") == tune.PRESETS["s3-push"]
+    bad = _cli("tune", "nope", "--out", str(tmp_path / "r"))
+    assert bad.returncode == 2
+    assert "unknown scenario 'nope'" in bad.stderr and "s2-push" in bad.stderr
+    assert "Traceback" not in bad.stderr
+    assert not (tmp_path / "r").exists()

@@ -1,0 +1,177 @@
+"""The real objective end to end: plan → controller → PyBullet episode → J, a run, its
+report and the meshcat replay rendered by headless Chromium."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import tune
+from tune import EvalStatus
+
+SHORT = """
+name = "pd-short"
+description = "1.5 s of the standing PD baseline under a lateral push"
+duration = 1.5
+controller = "{controller}"
+calls = 3
+initial_points = 2
+
+[gait]
+velocity = 0.3
+t_start_walk = 0.5
+t_stop_walk = 1.5
+duration = 2.0
+
+[[pushes]]
+force = [0.0, 40.0, 0.0]
+start = 0.5
+duration = 0.2
+
+[weights]
+tuned = ["beta", "gamma"]
+fixed = {{ alpha = 1 }}
+"""
+
+
+def _short(tmp_path, controller="pd"):
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT.format(controller=controller))
+    return path
+
+
+def test_walk_objective_scores_episodes_and_failures(tmp_path, monkeypatch):
+    s = tune.load_scenario(_short(tmp_path))
+    obj = tune.WalkObjective(s)
+    start = s.weights.start_point()
+    ev = obj(start, 5)
+    assert ev.status is EvalStatus.OK and not ev.fell
+    # Standing still while v_des = 0.3 m/s for 1 s: the tracking part is about 0.3² · 1 s.
+    assert ev.tracking == pytest.approx(0.09, abs=0.03)
+    assert ev.penalty == 0.0 and ev.cost == ev.tracking
+    assert ev.info["duration"] == pytest.approx(1.5)
+    assert ev.trace["q"].shape[1] == 36 and ev.trace["t"][-1] == pytest.approx(1.5, abs=0.03)
+    assert np.all(np.abs(ev.trace["com"][:, 2] - 0.68) < 0.05)
+    assert len(ev.trace["footsteps"]) >= 2
+    # An infeasible plan and an episode past its time budget are scored falls, not exceptions.
+    import planner
+
+    def infeasible(*args, **kwargs):
+        # The planner's own infeasibility diagnosis takes minutes; its error is what counts.
+        raise planner.PlannerError("infeasible walking request (test)")
+
+    with monkeypatch.context() as m:
+        m.setattr(planner, "plan", infeasible)
+        bad = tune.WalkObjective(s)(start, 5)
+    assert bad.status is EvalStatus.PLAN_INFEASIBLE and bad.fell and "test" in bad.message
+    assert bad.cost == obj.fall_cost > 100 * ev.cost
+    slow = tune.WalkObjective(s.replace(timeout=1e-3))(start, 5)
+    assert slow.status is EvalStatus.TIMEOUT and slow.cost == obj.fall_cost
+
+
+def test_run_walk_without_the_mpc_says_so(tmp_path):
+    if tune.mpc_available():
+        pytest.skip("wbc.MPC exists: the error path is gone")
+    s = tune.load_scenario(_short(tmp_path, controller="mpc"))
+    with pytest.raises(tune.TuneError, match=r"wbc\.MPC is not available"):
+        tune.optimize(s, out=tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+def _render(html, png, tmp_path):
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("chromium is not installed (apt-get install -y chromium); .ci/run installs it")
+    out = subprocess.run(
+        [
+            chromium,
+            "--headless",
+            "--no-sandbox",
+            "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader",
+            "--virtual-time-budget=8000",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--no-first-run",
+            f"--user-data-dir={tmp_path / 'chromium'}",
+            "--window-size=800,600",
+            f"--screenshot={png}",
+            html.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert png.is_file(), out.stderr[-2000:]
+
+
+def test_short_real_scenario_runs_end_to_end_and_writes_its_report(tmp_path):
+    from PIL import Image
+
+    run = tmp_path / "run"
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "tune.cli",
+            "tune",
+            str(_short(tmp_path)),
+            "--workers",
+            "2",
+            "--out",
+            str(run),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    summary = json.loads((run / "report" / "summary.json").read_text())
+    assert summary["evaluations"] == 3 and summary["statuses"] == {"ok": 3}
+    assert "replay_error" not in summary
+    for name in ("cost.png", "best_so_far.png", "weights.png", "com_velocity.png", "footsteps.png"):
+        assert (run / "report" / name).stat().st_size > 5000, name
+    assert sorted(p.name for p in (run / "episodes").iterdir()) == [
+        "0000.npz",
+        "0001.npz",
+        "0002.npz",
+    ]
+    html = run / "report" / "replay.html"
+    text = html.read_text()
+    assert "<html" in text[:2000].lower() and "animation" in text
+    assert "http://" not in text.split("<script", 1)[0]  # self-contained: no fetched assets
+    png = tmp_path / "replay.png"
+    _render(html, png, tmp_path)
+    img = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    assert img.std() > 10  # not a blank page
+    # The robot is grey/white on meshcat's blue background: count low-saturation pixels
+    # in the middle of the view against those at its left edge (grid lines only).
+    grey = (img.max(axis=2) - img.min(axis=2) < 25) & (img.max(axis=2) > 90)
+    h, w = grey.shape
+    middle = grey[h // 5 : 4 * h // 5, 2 * w // 5 : 3 * w // 5].mean()
+    edge = grey[h // 5 : 4 * h // 5, : w // 5].mean()
+    assert middle > 0.02 and middle > 3 * edge, (middle, edge)
+
+
+@pytest.mark.slow
+def test_mpc_push_scenario_end_to_end(tmp_path):
+    if not tune.mpc_available():
+        pytest.skip("wbc.MPC (the walking controller) is not in this build yet")
+    # The first push of s2-push (forward 50 N + sideways 75 N at 3.1 s), 4 s of walk.
+    s = tune.PRESETS["s2-push"]
+    s = s.replace(duration=4.0, pushes=s.pushes[:1])
+    result = tune.optimize(s, out=tmp_path / "run", calls=2, initial_points=2, workers=2)
+    assert len(result.history) == 2
+    assert all(r.status is EvalStatus.OK for r in result.history)
+    # The episodes ran (to the end or to a fall) and J accounts for the whole 4 s.
+    for r in result.history:
+        assert r.info["duration"] > 1.0
+        assert r.cost >= r.tracking > 0.0
+        assert r.fell == (r.penalty > 0)
+    summary = tune.write_report(tmp_path / "run", replay=False)
+    assert "report/com_velocity.png" in summary["files"]
+    assert "report/footsteps.png" in summary["files"]
