@@ -52,7 +52,7 @@ def test_presets_are_the_papers_cases():
 def test_every_preset_makes_a_planner_gait_and_weights(name):
     s = tune.PRESETS[name]
     gait = s.make_gait()
-    assert gait.velocity == 1.0 and gait.duration >= s.duration
+    assert gait.velocity == 0.5 and gait.duration >= s.duration
     w = s.weights.to_planner(s.weights.start_point())
     assert w.alpha[0] >= 1.0
 

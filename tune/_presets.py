@@ -12,9 +12,12 @@ from ._scenario import PushSpec, Scenario, WeightSpace
 
 __all__ = ["PRESETS", "preset_names"]
 
-#: The paper's walk: step in place, walk at v_des = 1 m/s from 2 s to 8 s, step in place.
+#: The paper's walk: step in place, walk at v_des from 2 s to 8 s, step in place. The
+#: paper walks its 41 kg robot at 1 m/s; our MPC on G1 falls at 1 m/s (about 3 s in,
+#: measured) and walks the whole 10 s at 0.5 m/s, so the presets use 0.5 m/s: tuning
+#: needs a nominal walk that can succeed. Override with ``[gait] velocity = ...``.
 PAPER_GAIT: dict[str, float] = {
-    "velocity": 1.0,
+    "velocity": 0.5,
     "t_start_walk": 2.0,
     "t_stop_walk": 8.0,
     "duration": 10.0,
