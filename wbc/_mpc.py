@@ -356,10 +356,12 @@ class MPC:
     def _solve(self, us_init, warm, settings: SolverSettings) -> Result:
         stats = self.stats
         t0 = time.perf_counter()
-        if warm is None:
-            result = solve(self.problem, None, us_init, settings)
-        else:
-            result = solve(self.problem, warm, settings=settings)
+        # A diverging rollout overflows on the way; the result is checked for it.
+        with np.errstate(over="ignore", invalid="ignore"):
+            if warm is None:
+                result = solve(self.problem, None, us_init, settings)
+            else:
+                result = solve(self.problem, warm, settings=settings)
         stats.solve_time += time.perf_counter() - t0
         stats.solves += 1
         stats.iterations += result.iterations
