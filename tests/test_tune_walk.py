@@ -72,9 +72,8 @@ def test_walk_objective_scores_episodes_and_failures(tmp_path, monkeypatch):
     assert slow.status is EvalStatus.TIMEOUT and slow.cost == obj.fall_cost
 
 
-def test_run_walk_without_the_mpc_says_so(tmp_path):
-    if tune.mpc_available():
-        pytest.skip("wbc.MPC exists: the error path is gone")
+def test_a_build_without_the_mpc_says_so_before_writing(tmp_path, monkeypatch):
+    monkeypatch.setattr(tune._optimize, "mpc_available", lambda: False)
     s = tune.load_scenario(_short(tmp_path, controller="mpc"))
     with pytest.raises(tune.TuneError, match=r"wbc\.MPC is not available"):
         tune.optimize(s, out=tmp_path / "run")
