@@ -278,7 +278,26 @@ class StateResidual(Residual):
         return None
 
 
-class ControlResidual(Residual):
+class _IdentityJacobian:
+    """For residuals ``r = z[span] - ref``: J is the identity on the span (never stored
+    densely in the Gauss-Newton step)."""
+
+    def init_jacobian(self, J):
+        J[:] = np.eye(self.nr)
+        self._diag = np.arange(self.nr)
+
+    def jacobian(self, kin, x, u, J):
+        pass
+
+    def add_gauss_newton(self, J, g, h, c, grad, hess, scale):
+        # J = I
+        grad += scale * g
+        hess[self._diag, self._diag] += scale * h
+        if c:
+            hess -= (scale * c) * np.outer(g, g)
+
+
+class ControlResidual(_IdentityJacobian, Residual):
     """``r = u - u_ref`` (nu,)."""
 
     def __init__(self, nu: int, reference: np.ndarray | None = None) -> None:
@@ -291,22 +310,9 @@ class ControlResidual(Residual):
     def calc(self, kin, x, u, r):
         np.subtract(u, self.reference, out=r)
 
-    def init_jacobian(self, J):
-        J[:] = np.eye(self.nr)
-        self._diag = np.arange(self.nr)
-
-    def jacobian(self, kin, x, u, J):
-        pass
-
-    def add_gauss_newton(self, J, g, h, c, grad, hess, scale):
-        # J = I
-        grad += scale * g
-        hess[self._diag, self._diag] += scale * h
-        if c:
-            hess -= (scale * c) * np.outer(g, g)
 
 
-class JointVelocityResidual(Residual):
+class JointVelocityResidual(_IdentityJacobian, Residual):
     """``r = v_joints - ref`` (nv - 6,): the actuated joints' velocities."""
 
     def __init__(self, nv: int, reference: np.ndarray | None = None) -> None:
@@ -319,19 +325,6 @@ class JointVelocityResidual(Residual):
     def calc(self, kin, x, u, r):
         np.subtract(x[kin.nq + 6 :], self.reference, out=r)
 
-    def init_jacobian(self, J):
-        J[:] = np.eye(self.nr)
-        self._diag = np.arange(self.nr)
-
-    def jacobian(self, kin, x, u, J):
-        pass
-
-    def add_gauss_newton(self, J, g, h, c, grad, hess, scale):
-        # J = I
-        grad += scale * g
-        hess[self._diag, self._diag] += scale * h
-        if c:
-            hess -= (scale * c) * np.outer(g, g)
 
 
 class CoMPositionResidual(Residual):
