@@ -231,8 +231,6 @@ class MPC:
         self.stats = MPCStats()
         self._t_solve = -math.inf
         self._x = np.zeros(robot.nq + nv)
-        self._xi = np.zeros(robot.nq + nv)
-        self._dx = np.zeros(2 * nv)
         self._u = np.zeros(robot.nu)
         self._data = robot.model.createData()
         self._sim_dt = 1e-3
