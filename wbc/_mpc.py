@@ -59,7 +59,12 @@ class MPCSettings:
         touchdown_height: a foot the plan puts on the ground but that is still higher
             than this is treated as swinging (late touch-down). [m]
         weights: the cost weights.
-        dynamics: contact model of the prediction.
+        dynamics: contact model of the prediction. The default Baumgarte gains make the
+            contact error deadbeat at the 20 ms knots (``kd = 1 / knot_dt``, critically
+            damped ``kp = kd² / 4``, towards the planned foothold): with a velocity gain
+            only (25 /s) a sole in contact kept half its velocity per knot and drifted, a
+            foot landing in the air stayed there, and the prediction fell apart at the
+            first walking step even on its own model.
         locked_joints: joints the prediction model holds rigid (they get joint PD +
             gravity compensation at the simulator rate instead). None: every joint whose
             name contains one of `ARM_JOINT_WORDS` (the arms: their light links make the
@@ -86,7 +91,7 @@ class MPCSettings:
     locked_kp: float = 40.0  # [N m/rad]
     locked_kd: float = 1.0  # [N m s/rad], capped per joint for stability at the sim rate
     dynamics: DynamicsSettings = dataclasses.field(
-        default_factory=lambda: DynamicsSettings(baumgarte_kp=0.0, baumgarte_kd=25.0)
+        default_factory=lambda: DynamicsSettings(baumgarte_kp=625.0, baumgarte_kd=50.0)
     )
 
     def __post_init__(self) -> None:
