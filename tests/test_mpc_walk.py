@@ -1,4 +1,5 @@
-"""The MPC walks G1 forward along the paper's scenario-1 profile (PyBullet)."""
+"""The MPC walks G1 forward along the paper's scenario-1 profile (PyBullet), and the
+planner weights decide whether it can."""
 
 import numpy as np
 import pytest
@@ -8,22 +9,32 @@ import robots
 import sim
 import wbc
 
+PROFILE = dict(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
+
+
+def _episode(beta: float, gamma: float, duration: float, pushes=()):
+    robot = robots.load("g1")
+    plan = planner.plan(
+        robot, planner.Gait(**PROFILE), planner.Weights.uniform(alpha=1.0, beta=beta, gamma=gamma)
+    )
+    with sim.make_backend("pybullet", robot) as backend:
+        episode = sim.run_episode(
+            backend, wbc.MPC(robot, plan), duration=duration, pushes=pushes, seed=0
+        )
+    return robot, plan, episode
+
 
 @pytest.mark.slow
 def test_g1_walks_the_scenario_one_profile_at_half_a_metre_per_second():
-    # Step in place 2 s, walk at v_des = 0.5 m/s until 8 s, step in place again: 10 s.
-    # With beta = gamma = 100 the plan keeps its ZMP near the sole centres and its steps
-    # short; with beta = gamma = 0 this controller does not hold it yet (falls ~2.4 s).
-    robot = robots.load("g1")
-    gait = planner.Gait(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
-    plan = planner.plan(robot, gait, planner.Weights.uniform(alpha=1.0, beta=100.0, gamma=100.0))
-    with sim.make_backend("pybullet", robot) as backend:
-        episode = sim.run_episode(backend, wbc.MPC(robot, plan), duration=10.0, seed=0)
+    # Step in place 2 s, walk at v_des = 0.5 m/s until 8 s, step in place again: 10 s,
+    # with the paper's robust weights beta = 70, gamma = 30. The RCoF weight shortens
+    # the steps: the plan itself walks at about 0.29 m/s, and the robot follows it.
+    robot, plan, episode = _episode(70.0, 30.0, 10.0)
     assert not episode.fell, episode.summary()
     walking = (episode.t > 3.0) & (episode.t < 8.0)
     measured = float(np.mean(episode.com_vel[walking, 0]))
     planned = float(np.mean([plan.sample(t).com_velocity[0] for t in episode.t[walking][::50]]))
-    assert planned > 0.15
+    assert planned > 0.25
     assert measured == pytest.approx(planned, abs=0.05)
     com_error = max(
         np.linalg.norm(episode.com[i, :2] - plan.sample(episode.t[i]).com_position[:2])
@@ -31,4 +42,32 @@ def test_g1_walks_the_scenario_one_profile_at_half_a_metre_per_second():
     )
     assert com_error < 0.05
     assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
+    assert episode.com[-1, 0] > 1.2  # it got somewhere: ~6 s of walking at ~0.29 m/s
     print(f"walked: mean vx {measured:.3f} m/s (plan {planned:.3f}), CoM error {com_error:.3f} m")
+
+
+@pytest.mark.slow
+def test_planner_weights_decide_whether_g1_walks():
+    # The same 4 s of the profile (walking starts at 2 s): the plan with beta = gamma = 0
+    # asks for 0.5 m/s with the ZMP on the sole edges; G1's whole body (ankle and waist
+    # torques saturate in the prediction) cannot realize it and falls within a second
+    # of walking. The paper's beta = 70, gamma = 30 plan is walked.
+    _, _, brittle = _episode(0.0, 0.0, 4.0)
+    _, _, robust = _episode(70.0, 30.0, 4.0)
+    assert brittle.fell and 2.0 < brittle.fall_time < 3.5, brittle.summary()
+    assert not robust.fell, robust.summary()
+
+
+@pytest.mark.slow
+def test_a_sideways_push_mid_walk_separates_a_fast_plan_from_a_robust_one():
+    # The paper's mechanism at the push this controller can take: 20 N sideways for
+    # 0.2 s at 4.9 s (the paper's 60 N fells every plan here). Both plans walk the
+    # undisturbed profile (gamma = 10: 0.37 m/s; gamma = 30: 0.29 m/s, shorter steps and
+    # less friction); under the push the faster one falls, the robust one walks on.
+    push = [sim.Push(force=np.array([0.0, 20.0, 0.0]), start=4.9, duration=0.2)]
+    _, _, undisturbed = _episode(70.0, 10.0, 7.0)
+    _, _, fast = _episode(70.0, 10.0, 7.0, push)
+    _, _, robust = _episode(70.0, 30.0, 7.0, push)
+    assert not undisturbed.fell, undisturbed.summary()
+    assert fast.fell and fast.fall_time > 5.0, fast.summary()
+    assert not robust.fell, robust.summary()
