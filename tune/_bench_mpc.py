@@ -110,7 +110,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=10.0,
                         help="simulated seconds (default: 10)")
     parser.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit")
-    add_weight_arguments(parser)
+    # The paper's robust weights: the plan this MPC walks for the whole 10 s on G1
+    # (beta = gamma = 0 falls at ~2.6 s, which would time 2.6 s, not the walk).
+    add_weight_arguments(parser, beta=70.0, gamma=30.0)
 
 
 def _check(args: argparse.Namespace) -> tuple[Any, Simulator]:

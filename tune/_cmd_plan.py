@@ -7,9 +7,11 @@ import json
 from pathlib import Path
 
 
-def add_weight_arguments(p: argparse.ArgumentParser) -> None:
+def add_weight_arguments(
+    p: argparse.ArgumentParser, *, alpha: float = 1.0, beta: float = 0.0, gamma: float = 0.0
+) -> None:
     """``--alpha/--beta/--gamma`` (both axes) and their ``-x``/``-y`` overrides."""
-    for name, default in (("alpha", 1.0), ("beta", 0.0), ("gamma", 0.0)):
+    for name, default in (("alpha", alpha), ("beta", beta), ("gamma", gamma)):
         p.add_argument(
             f"--{name}",
             type=float,
