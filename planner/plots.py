@@ -157,8 +157,22 @@ def plot_rcof(
     return ax
 
 
-def save_figures(plan: Plan, directory, *, dpi: int = 120) -> list:
-    """Write footsteps.png, com_velocity.png and rcof.png into ``directory``; their paths."""
+def save_figures(
+    plan: Plan,
+    directory,
+    *,
+    dpi: int = 120,
+    measured: dict[str, dict] | None = None,
+    fall_time: float | None = None,
+) -> list:
+    """Write footsteps.png, com_velocity.png and rcof.png into ``directory``; their paths.
+
+    Args:
+        measured: per plot, the measured data to draw over the plan: keyword arguments
+            of `plot_footsteps`, `plot_com_velocity`, `plot_rcof` under the keys
+            ``"footsteps"``, ``"com_velocity"``, ``"rcof"``.
+        fall_time: if given, marked on the two time plots. [s]
+    """
     from pathlib import Path
 
     import matplotlib
@@ -167,16 +181,19 @@ def save_figures(plan: Plan, directory, *, dpi: int = 120) -> list:
     import matplotlib.pyplot as plt
 
     directory = Path(directory)
+    measured = measured or {}
     out = []
     for name, fn, size in (
-        ("footsteps.png", plot_footsteps, (11, 3.8)),
-        ("com_velocity.png", plot_com_velocity, (8, 3.8)),
-        ("rcof.png", plot_rcof, (8, 3.8)),
+        ("footsteps", plot_footsteps, (11, 3.8)),
+        ("com_velocity", plot_com_velocity, (8, 3.8)),
+        ("rcof", plot_rcof, (8, 3.8)),
     ):
         fig, ax = plt.subplots(figsize=size)
-        fn(plan, ax)
+        fn(plan, ax, **measured.get(name, {}))
+        if fall_time is not None and name != "footsteps":
+            ax.axvline(fall_time, color="black", linewidth=0.8, label="fall")
         fig.tight_layout()
-        path = directory / name
+        path = directory / f"{name}.png"
         fig.savefig(path, dpi=dpi)
         plt.close(fig)
         out.append(path)

@@ -116,38 +116,19 @@ def tracking_cost(episode: Any, plan: Any, gait: Any, duration: float) -> Any:
 
 
 def save_walk_figures(plan: Any, episode: Any, directory: Path, *, dpi: int = 120) -> list[Path]:
-    """com_velocity.png, footsteps.png and rcof.png: the plan with the measured data."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from planner.plots import plot_com_velocity, plot_footsteps, plot_rcof
+    """footsteps.png, com_velocity.png and rcof.png: the plan with the measured data."""
+    from planner.plots import save_figures
 
     # Every 10th sample (10 ms at 1 kHz) is plenty for a figure.
     sl = slice(None, None, 10)
-    t, com, vel = episode.t[sl], episode.com[sl, :2], episode.com_vel[sl, :2]
-    figures = (
-        ("com_velocity.png", (8, 3.8),
-         lambda ax: plot_com_velocity(plan, ax, measured_t=t, measured_velocity=vel)),
-        ("footsteps.png", (11, 3.8),
-         lambda ax: plot_footsteps(plan, ax, measured_zmp=episode.zmp[sl], measured_com=com)),
-        ("rcof.png", (8, 3.8),
-         lambda ax: plot_rcof(plan, ax, measured_t=t, measured_rcof=episode.rcof[sl],
-                              friction=episode.friction)),
-    )
-    out = []
-    for name, size, draw in figures:
-        fig, ax = plt.subplots(figsize=size)
-        draw(ax)
-        if episode.fell and name != "footsteps.png":
-            ax.axvline(episode.fall_time, color="black", linewidth=0.8, label="fall")
-        fig.tight_layout()
-        path = directory / name
-        fig.savefig(path, dpi=dpi)
-        plt.close(fig)
-        out.append(path)
-    return out
+    t = episode.t[sl]
+    measured = {
+        "footsteps": dict(measured_zmp=episode.zmp[sl], measured_com=episode.com[sl, :2]),
+        "com_velocity": dict(measured_t=t, measured_velocity=episode.com_vel[sl, :2]),
+        "rcof": dict(measured_t=t, measured_rcof=episode.rcof[sl], friction=episode.friction),
+    }
+    fall_time = episode.fall_time if episode.fell else None
+    return save_figures(plan, directory, dpi=dpi, measured=measured, fall_time=fall_time)
 
 
 def run(args: argparse.Namespace) -> int:
