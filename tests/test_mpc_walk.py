@@ -12,14 +12,14 @@ import wbc
 PROFILE = dict(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
 
 
-def _episode(beta: float, gamma: float, duration: float, pushes=()):
+def _episode(beta: float, gamma: float, duration: float, pushes=(), friction=1.0):
     robot = robots.load("g1")
     plan = planner.plan(
         robot, planner.Gait(**PROFILE), planner.Weights.uniform(alpha=1.0, beta=beta, gamma=gamma)
     )
     with sim.make_backend("pybullet", robot) as backend:
         episode = sim.run_episode(
-            backend, wbc.MPC(robot, plan), duration=duration, pushes=pushes, seed=0
+            backend, wbc.MPC(robot, plan), duration=duration, pushes=pushes, friction=friction, seed=0
         )
     return robot, plan, episode
 
@@ -49,9 +49,11 @@ def test_g1_walks_the_scenario_one_profile_at_half_a_metre_per_second():
 @pytest.mark.slow
 def test_planner_weights_decide_whether_g1_walks():
     # The same 4 s of the profile (walking starts at 2 s): the plan with beta = gamma = 0
-    # asks for 0.5 m/s with the ZMP on the sole edges; G1's whole body (ankle and waist
-    # torques saturate in the prediction) cannot realize it and falls within a second
-    # of walking. The paper's beta = 70, gamma = 30 plan is walked.
+    # asks for 0.5 m/s from a standstill with the ZMP on the sole edge; G1's whole body
+    # cannot put its CoP there and swing the leg too (the prediction's CoP-in-sole
+    # penalty is violated at the first forward step; 4x the torque limits do not help),
+    # and it falls within a second of walking. The paper's beta = 70, gamma = 30 plan
+    # is walked.
     _, _, brittle = _episode(0.0, 0.0, 4.0)
     _, _, robust = _episode(70.0, 30.0, 4.0)
     assert brittle.fell and 2.0 < brittle.fall_time < 3.5, brittle.summary()
@@ -59,15 +61,27 @@ def test_planner_weights_decide_whether_g1_walks():
 
 
 @pytest.mark.slow
-def test_a_sideways_push_mid_walk_separates_a_fast_plan_from_a_robust_one():
-    # The paper's mechanism at the push this controller can take: 20 N sideways for
-    # 0.2 s at 4.9 s (the paper's 60 N fells every plan here). Both plans walk the
-    # undisturbed profile (gamma = 10: 0.37 m/s; gamma = 30: 0.29 m/s, shorter steps and
-    # less friction); under the push the faster one falls, the robust one walks on.
-    push = [sim.Push(force=np.array([0.0, 20.0, 0.0]), start=4.9, duration=0.2)]
-    _, _, undisturbed = _episode(70.0, 10.0, 7.0)
-    _, _, fast = _episode(70.0, 10.0, 7.0, push)
-    _, _, robust = _episode(70.0, 30.0, 7.0, push)
+def test_slippery_ground_separates_a_fast_plan_from_a_low_friction_one():
+    # The paper's scenario 1(c) at the friction where this controller shows it: on
+    # mu = 0.25 (the planner assumes its own limit, the MPC's pyramid 0.5) the gamma = 10
+    # plan (0.37 m/s) slips and falls once walking starts, while gamma = 30 (shorter,
+    # slower steps: 0.29 m/s, less friction asked) walks on. On mu = 1 both walk.
+    _, _, undisturbed = _episode(70.0, 10.0, 5.0)
+    _, _, fast = _episode(70.0, 10.0, 5.0, friction=0.25)
+    _, _, robust = _episode(70.0, 30.0, 5.0, friction=0.25)
     assert not undisturbed.fell, undisturbed.summary()
-    assert fast.fell and fast.fall_time > 5.0, fast.summary()
+    assert fast.fell and 2.0 < fast.fall_time < 5.0, fast.summary()
     assert not robust.fell, robust.summary()
+    assert robust.summary()["max_foot_slip"] < 0.05
+
+
+@pytest.mark.slow
+def test_a_sideways_push_mid_walk_is_survived():
+    # 25 N sideways for 0.2 s at 4.9 s while walking with beta = 70, gamma = 30 (the
+    # paper's 60 N fells every plan here; see docs/DESIGN.md).
+    push = [sim.Push(force=np.array([0.0, 25.0, 0.0]), start=4.9, duration=0.2)]
+    _, plan, pushed = _episode(70.0, 30.0, 7.0, push)
+    assert not pushed.fell, pushed.summary()
+    after = pushed.t > 6.0
+    lateral = np.abs(pushed.com[after, 1] - [plan.sample(t).com_position[1] for t in pushed.t[after]])
+    assert lateral.max() < 0.1

@@ -38,8 +38,10 @@ _log = logging.getLogger(__name__)
 #: Default whole-body weights of the MPC: the paper's terms, plus a CoP-in-sole,
 #: unilateral and friction penalty on the predicted contact wrenches, without which the
 #: rigid 6D contact model believes a foot can pull or hold any ankle torque (found on
-#: G1 in PyBullet: without it the feet roll as soon as the weight shifts).
-MPC_WEIGHTS = WholeBodyWeights(wrench=1.0)
+#: G1 in PyBullet: without it the feet roll as soon as the weight shifts), and a torque
+#: regularization of 1e-2 (with 1e-4 the predicted torques and contact forces alternated
+#: from knot to knot after each lift-off, and the feet slipped on low friction).
+MPC_WEIGHTS = WholeBodyWeights(wrench=1.0, torque=1e-2)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
