@@ -19,7 +19,12 @@ def _episode(beta: float, gamma: float, duration: float, pushes=(), friction=1.0
     )
     with sim.make_backend("pybullet", robot) as backend:
         episode = sim.run_episode(
-            backend, wbc.MPC(robot, plan), duration=duration, pushes=pushes, friction=friction, seed=0
+            backend,
+            wbc.MPC(robot, plan),
+            duration=duration,
+            pushes=pushes,
+            friction=friction,
+            seed=0,
         )
     return robot, plan, episode
 
@@ -83,5 +88,7 @@ def test_a_sideways_push_mid_walk_is_survived():
     _, plan, pushed = _episode(70.0, 30.0, 7.0, push)
     assert not pushed.fell, pushed.summary()
     after = pushed.t > 6.0
-    lateral = np.abs(pushed.com[after, 1] - [plan.sample(t).com_position[1] for t in pushed.t[after]])
+    lateral = np.abs(
+        pushed.com[after, 1] - [plan.sample(t).com_position[1] for t in pushed.t[after]]
+    )
     assert lateral.max() < 0.1

@@ -37,7 +37,8 @@ def format_summary(summary: dict) -> str:
         f"run          {summary['run_dir']} ({summary['scenario']}, seed {summary['seed']})",
         f"evaluations  {summary['evaluations']} ({summary['falls']} fell or failed, "
         f"{summary['worker_deaths']} worker deaths)",
-        f"best cost    {summary['best_cost']:.6g} at call {summary['best_call']}"
+        f"best cost    {summary['best_cost']:.6g} at call {summary['best_call'] + 1} "
+        f"(counted from 1; best_call {summary['best_call']} in summary.json)"
         + (" (fell)" if summary["best_fell"] else ""),
         f"best weights {weights}",
     ]

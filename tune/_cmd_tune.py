@@ -100,7 +100,11 @@ def run(args: argparse.Namespace) -> int:
     if result is None:  # pragma: no cover
         result = load_run(args.out)
     weights = ", ".join(f"{k} = {v:.4g}" for k, v in result.best_weights.items())
-    print(f"best cost {result.best_cost:.6g} at call {result.best_call} ({weights})")
+    # Calls are counted from 1 here and in the figures (run.sqlite's `call` is from 0).
+    print(
+        f"best cost {result.best_cost:.6g} at call {result.best_call + 1} of "
+        f"{len(result.history)} ({weights})"
+    )
     print(f"{len(result.history)} evaluations in {result.run_dir}")
     if not args.no_report:
         from ._cmd_report import format_summary
