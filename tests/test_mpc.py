@@ -79,7 +79,8 @@ def test_steps_in_place_5_s(g1):
 
 class _FailingTicks:
     """Wraps the MPC: every solve (retries included) during the ticks in ``ticks`` (ms) fails,
-    alternately by raising LinAlgError (first) and by returning NaN controls (a diverged solve)."""
+    in turn by raising LinAlgError (first), by returning NaN controls (a diverged solve) and
+    by returning a finite cost with NaN feedback gains (a rollout that blew up)."""
 
     def __init__(self, mpc, ticks):
         self.mpc, self.ticks, self.failing, self.failed_ticks = mpc, set(ticks), None, []
@@ -88,10 +89,13 @@ class _FailingTicks:
         def fake(*args, **kwargs):
             if self.failing is None:
                 return real(*args, **kwargs)
-            if self.failing % 2:
+            if self.failing % 3 == 1:
                 raise np.linalg.LinAlgError("injected failure")
             result = real(*args, **kwargs)
-            return dataclasses.replace(result, cost=float("nan"), us=result.us * np.nan)
+            if self.failing % 3 == 2:
+                return dataclasses.replace(result, cost=float("nan"), us=result.us * np.nan)
+            # A blown-up rollout seen on G1: a finite (huge) cost with NaN gains.
+            return dataclasses.replace(result, cost=7e267, K=result.K * np.nan)
 
         return fake
 

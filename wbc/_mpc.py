@@ -174,6 +174,17 @@ class _Knot:
                 term.weight = w if on else 0.0
 
 
+def _usable(result: Result) -> bool:
+    """A solve whose policy can be applied: finite cost, torques, states and gains (a
+    rollout that blew up can leave a finite cost of 1e267 with NaN gains)."""
+    return bool(
+        np.isfinite(result.cost)
+        and np.all(np.isfinite(result.us))
+        and np.all(np.isfinite(result.xs))
+        and np.all(np.isfinite(result.K))
+    )
+
+
 class MPC:
     """Whole-body iLQG MPC tracking a plan: a controller ``(t, q, v) -> tau``.
 
@@ -407,7 +418,7 @@ class MPC:
             except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
                 _log.debug("MPC solve failed at t=%.3f s (%s)", t, e)
                 continue
-            if np.isfinite(candidate.cost) and np.all(np.isfinite(candidate.us)):
+            if _usable(candidate):
                 result = candidate
                 break
         if result is None:
