@@ -174,13 +174,15 @@ def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
     out = tmp_path / "walk"
     code = tune.cli.main([
         "walk", "--velocity", "0", "--duration", "1.5", "--push", "0,20,0@0.5:0.1",
-        "--friction", "0.8", "--beta", "0", "--out", str(out), "--json",
+        "--friction", "0.8", "--beta", "0", "--iterations", "2", "--out", str(out), "--json",
     ])
     assert code == 0
     result = json.loads(capsys.readouterr().out)
     for key in ("fell", "fall_time", "tracking", "final_com_height", "wall_s", "rtf", "cost"):
         assert key in result
     assert result["fell"] is False and result["fall_time"] is None
+    assert result["mpc"]["iterations_per_solve"] == 2
+    assert result["mpc"]["iterations"] > 1.5 * result["mpc"]["solves"]
     assert result["friction"] == 0.8 and result["pushes"][0]["force"] == [0.0, 20.0, 0.0]
     assert 0.0 <= result["tracking"] < 0.05  # v_des = 0: only the sway
     assert abs(result["final_com_height"] - 0.68) < 0.03
@@ -201,6 +203,7 @@ def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
         (["--friction", "-0.1"], "-0.1"),
         (["--sim", "gazebo"], "gazebo"),
         (["--robot", "atlas"], "atlas"),
+        (["--iterations", "0"], "--iterations 0"),
     ],
 )
 def test_walk_command_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, bad):

@@ -81,14 +81,20 @@ def test_slippery_ground_separates_a_fast_plan_from_a_low_friction_one():
 
 
 @pytest.mark.slow
-def test_a_sideways_push_mid_walk_is_survived():
-    # 25 N sideways for 0.2 s at 4.9 s while walking with beta = 70, gamma = 30 (the
-    # paper's 60 N fells every plan here; see docs/DESIGN.md).
-    push = [sim.Push(force=np.array([0.0, 25.0, 0.0]), start=4.9, duration=0.2)]
-    _, plan, pushed = _episode(70.0, 30.0, 7.0, push)
-    assert not pushed.fell, pushed.summary()
-    after = pushed.t > 6.0
-    lateral = np.abs(
-        pushed.com[after, 1] - [plan.sample(t).com_position[1] for t in pushed.t[after]]
-    )
-    assert lateral.max() < 0.1
+def test_a_zmp_margin_lets_more_pushes_be_survived():
+    # The paper's push mechanism, counted over when the push lands in the gait cycle:
+    # 20 N sideways for 0.2 s at 4.5, 4.7, ..., 5.3 s. The beta = 70 plan (ZMP kept
+    # towards the sole centres) survives 4 of the 5, the beta = 0 plan (same gamma = 30;
+    # ZMP at the sole edges, 0.43 m/s) 1 of the 5; undisturbed, both walk (docs/DESIGN.md
+    # has the ten-timing counts).
+    _, _, undisturbed = _episode(0.0, 30.0, 7.5)
+    assert not undisturbed.fell, undisturbed.summary()
+    starts = (4.5, 4.7, 4.9, 5.1, 5.3)
+    survived = {}
+    for beta in (70.0, 0.0):
+        survived[beta] = 0
+        for start in starts:
+            push = [sim.Push(force=np.array([0.0, 20.0, 0.0]), start=start, duration=0.2)]
+            _, _, episode = _episode(beta, 30.0, 7.5, push)
+            survived[beta] += not episode.fell
+    assert survived[70.0] >= 4 and survived[0.0] <= 2, survived

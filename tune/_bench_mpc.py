@@ -113,6 +113,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     # The paper's robust weights: the plan this MPC walks for the whole 10 s on G1
     # (beta = gamma = 0 falls at ~2.6 s, which would time 2.6 s, not the walk).
     add_weight_arguments(parser, beta=70.0, gamma=30.0)
+    from ._cmd_walk import add_mpc_arguments
+
+    add_mpc_arguments(parser)
 
 
 def _check(args: argparse.Namespace) -> tuple[Any, Simulator]:
@@ -126,7 +129,7 @@ def _check(args: argparse.Namespace) -> tuple[Any, Simulator]:
 
 def run(args: argparse.Namespace) -> dict:
     """The walk of the paper (step in place, walk at --velocity, step in place) under the
-    default `wbc.MPCSettings`, without pushes, on ground of friction 1."""
+    default `wbc.MPCSettings` (or ``--iterations``), without pushes, on ground of friction 1."""
     from ._cmd_plan import weights_from_args
 
     robot, simulator = _check(args)
@@ -135,8 +138,11 @@ def run(args: argparse.Namespace) -> dict:
     t_start = min(2.0, args.duration / 5)
     gait = planner.Gait(velocity=args.velocity, duration=args.duration, t_start_walk=t_start,
                         t_stop_walk=args.duration - t_start)
+    from ._cmd_walk import mpc_settings_from_args
+
     r = run_mpc_episode(robot, gait, weights_from_args(args), duration=args.duration,
-                        backend=simulator, mu_max=args.mu_max)
+                        backend=simulator, mu_max=args.mu_max,
+                        settings=mpc_settings_from_args(args))
     ep, stats = r.episode, r.controller.stats
     simulated = ep.duration
     wall = ep.wall_s

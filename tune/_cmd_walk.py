@@ -61,6 +61,28 @@ def parse_simulator(name: str) -> Simulator:
         raise TuneError(f"unknown --sim {name!r}; valid: {valid}") from None
 
 
+def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
+    """The MPC options shared by ``walk`` and ``bench mpc``."""
+    p.add_argument("--iterations", type=int, default=None, metavar="N",
+                   help="iLQG iterations per 20 ms re-solve (default: wbc.MPCSettings, 1; "
+                   "2 survives more pushes at about 1.6x the wall time)")
+
+
+def mpc_settings_from_args(args: argparse.Namespace) -> Any:
+    """`wbc.MPCSettings` from the ``add_mpc_arguments`` options (None: the defaults).
+
+    Raises:
+        TuneError: ``--iterations`` below 1.
+    """
+    if args.iterations is None:
+        return None
+    if args.iterations < 1:
+        raise TuneError(f"bad --iterations {args.iterations}: must be an integer >= 1")
+    import wbc
+
+    return wbc.MPCSettings(iterations=args.iterations)
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     from ._cmd_plan import add_weight_arguments
 
@@ -87,6 +109,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--friction", type=float, default=1.0, help="ground friction μ (default 1)")
     p.add_argument("--sim", default="pybullet", help="simulator: pybullet or mujoco")
     p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    add_mpc_arguments(p)
     p.add_argument("--out", type=Path, default=Path("runs/walk"), help="output directory")
     p.add_argument("--no-figures", action="store_true", help="write the log only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -147,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
     robot = parse_robot(args.robot)
     weights = weights_from_args(args)
     gait = gait_from_args(args)
+    settings = mpc_settings_from_args(args)
 
     with tqdm(total=round(args.duration, 3), unit="s", desc="walk", disable=None,
               file=sys.stderr, bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<"
@@ -158,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
         result = run_mpc_episode(
             robot, gait, weights, duration=args.duration, pushes=pushes,
             friction=args.friction, backend=simulator, mu_max=args.mu_max, seed=args.seed,
-            progress=progress,
+            settings=settings, progress=progress,
         )
     plan, episode, stats = result.plan, result.episode, result.controller.stats
     parts = tracking_cost(episode, plan, gait, args.duration)
@@ -180,7 +204,8 @@ def run(args: argparse.Namespace) -> int:
                  "gamma": list(weights.gamma)},
         mu_max=args.mu_max,
         sim_s=result.sim_s,
-        mpc={"solves": stats.solves, "failures": stats.failures,
+        mpc={"iterations_per_solve": result.controller.settings.iterations,
+             "solves": stats.solves, "failures": stats.failures,
              "iterations": stats.iterations, "solve_s": stats.solve_time,
              "linearization_s": stats.linearization_time, "policy_s": stats.policy_time,
              "late_touchdowns": stats.late_touchdowns},
