@@ -12,8 +12,8 @@ import wbc
 PROFILE = dict(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
 
 
-def _episode(beta: float, gamma: float, duration: float, pushes=(), friction=1.0):
-    robot = robots.load("g1")
+def _episode(beta: float, gamma: float, duration: float, pushes=(), friction=1.0, robot="g1"):
+    robot = robots.load(robot)
     plan = planner.plan(
         robot, planner.Gait(**PROFILE), planner.Weights.uniform(alpha=1.0, beta=beta, gamma=gamma)
     )
@@ -49,6 +49,21 @@ def test_g1_walks_the_scenario_one_profile_at_half_a_metre_per_second():
     assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
     assert episode.com[-1, 0] > 1.2  # it got somewhere: ~6 s of walking at ~0.29 m/s
     print(f"walked: mean vx {measured:.3f} m/s (plan {planned:.3f}), CoM error {com_error:.3f} m")
+
+
+@pytest.mark.slow
+def test_talos_walks_the_same_profile_with_the_same_defaults():
+    # The second robot, 2.7 times heavier, with no setting changed: the MPC's torque and
+    # wrench weights are rescaled to its size (wbc.default_weights). Its plan walks at
+    # about 0.32 m/s.
+    robot, plan, episode = _episode(70.0, 30.0, 10.0, robot="talos")
+    assert not episode.fell, episode.summary()
+    walking = (episode.t > 3.0) & (episode.t < 8.0)
+    measured = float(np.mean(episode.com_vel[walking, 0]))
+    planned = float(np.mean([plan.sample(t).com_velocity[0] for t in episode.t[walking][::50]]))
+    assert planned > 0.25
+    assert measured == pytest.approx(planned, abs=0.05)
+    assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
 
 
 @pytest.mark.slow

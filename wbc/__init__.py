@@ -23,7 +23,15 @@ from ._costs import (
     StateResidual,
 )
 from ._errors import WBCError
-from ._mpc import ARM_JOINT_WORDS, MPC, MPC_WEIGHTS, MPCSettings, MPCStats, default_locked_joints
+from ._mpc import (
+    ARM_JOINT_WORDS,
+    MPC,
+    MPC_WEIGHTS,
+    MPCSettings,
+    MPCStats,
+    default_locked_joints,
+    default_weights,
+)
 from ._multibody import ContactSet, ContactStage, DynamicsSettings, MultibodyDynamics
 from ._reference import ReferenceProblem, reference_problem
 from ._solver import Problem, Result, SolverSettings, Status, WarmStart, shift, solve
@@ -76,6 +84,7 @@ __all__ = [
     "WholeBodyWeights",
     "box_qp",
     "default_locked_joints",
+    "default_weights",
     "reference_problem",
     "set_references",
     "shift",

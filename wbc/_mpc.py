@@ -43,6 +43,29 @@ _log = logging.getLogger(__name__)
 #: from knot to knot after each lift-off, and the feet slipped on low friction).
 MPC_WEIGHTS = WholeBodyWeights(wrench=1.0, torque=1e-2)
 
+#: The robot `MPC_WEIGHTS` were tuned on (G1): its weight m g and its m g h (h the
+#: standing CoM height), by which `default_weights` rescales them for other robots.
+_REFERENCE_WEIGHT = 33.34114202 * 9.81  # [N]
+_REFERENCE_MOMENT = 33.34114202 * 9.81 * 0.6792725320628171  # [N m]
+
+
+def default_weights(robot) -> WholeBodyWeights:
+    """`MPC_WEIGHTS` sized for ``robot``.
+
+    The torque weight is scaled by ``(m g h of G1 / m g h)²`` and the contact-wrench
+    weight by ``(m g of G1 / m g)²``, so that torques and forces of the same size relative
+    to the robot cost the same as on G1 (the other terms are in metres and radians).
+    With G1's weights unchanged Talos, 2.7 times heavier, fell at 1.4 s while stepping
+    in place; rescaled, it walks the 10 s profile. G1 gets `MPC_WEIGHTS` exactly.
+    """
+    weight = robot.mass * 9.81
+    moment = weight * robot.com_height
+    return dataclasses.replace(
+        MPC_WEIGHTS,
+        torque=MPC_WEIGHTS.torque * (_REFERENCE_MOMENT / moment) ** 2,
+        wrench=MPC_WEIGHTS.wrench * (_REFERENCE_WEIGHT / weight) ** 2,
+    )
+
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class MPCSettings:
@@ -60,7 +83,8 @@ class MPCSettings:
             tick with a tiny regularization takes steps the next tick cannot undo.
         touchdown_height: a foot the plan puts on the ground but that is still higher
             than this is treated as swinging (late touch-down). [m]
-        weights: the cost weights.
+        weights: the cost weights; None: `default_weights` of the robot (`MPC_WEIGHTS`
+            rescaled to its size).
         dynamics: contact model of the prediction. The default Baumgarte gains make the
             contact error deadbeat at the 20 ms knots (``kd = 1 / knot_dt``, critically
             damped ``kp = kd² / 4``, towards the planned foothold): with a velocity gain
@@ -87,7 +111,7 @@ class MPCSettings:
     max_solve_time: float = math.inf  # [s]
     regularization: float = 1e-4  # smallest Q_uu regularization of the iLQG
     touchdown_height: float = 0.02  # [m]
-    weights: WholeBodyWeights = dataclasses.field(default_factory=lambda: MPC_WEIGHTS)
+    weights: WholeBodyWeights | None = None
     locked_joints: tuple[str, ...] | None = None
     ankle_torque_scale: float | None = None
     locked_kp: float = 40.0  # [N m/rad]
@@ -212,12 +236,13 @@ class MPC:
         posture_w = np.concatenate(
             [[0.0] * 3, [10.0] * 3, [1.0] * (nv - 6), [1.0] * 6, [0.1] * (nv - 6)]
         )
+        self.weights = weights = s.weights if s.weights is not None else default_weights(robot)
         self._contacts_cache: dict[frozenset, ContactSet] = {}
         both = ContactSet.at(robot, robot.q_standing, (Side.LEFT, Side.RIGHT))
         self._knots = [
-            _Knot(dyn, s.weights, x_ref, posture_w, terminal=False) for _ in range(s.knots)
+            _Knot(dyn, weights, x_ref, posture_w, terminal=False) for _ in range(s.knots)
         ]
-        self._terminal = _Knot(dyn, s.weights, x_ref, posture_w, terminal=True)
+        self._terminal = _Knot(dyn, weights, x_ref, posture_w, terminal=True)
         running = [ContactStage(dyn, k.costs, both, dt=s.knot_dt) for k in self._knots]
         terminal = ContactStage(dyn, self._terminal.costs, both, terminal=True)
         self._stages = [*running, terminal]
