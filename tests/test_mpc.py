@@ -216,3 +216,22 @@ def test_walk_command_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, arg
     if "--robot" in args:
         assert "g1" in err
     assert not out.exists()
+
+
+def test_bench_mpc_json_splits_the_time_and_has_a_reference(capsys):
+    code = tune.cli.main(["bench", "mpc", "--json", "--duration", "1.5", "--velocity", "0"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["fell"] is False and out["repeat"] == 1
+    assert out["solver_s"] > out["linearization_s"] > 0 and out["sim_s"] > 0
+    assert out["rtf"] == pytest.approx(out["wall_s"] / out["simulated_s"])
+    # The PD loop on the same simulator is cheaper than the MPC loop on it.
+    assert 0 < out["reference_rtf"] < out["rtf"]
+    assert out["rtf_over_reference"] == pytest.approx(out["rtf"] / out["reference_rtf"])
+
+
+@pytest.mark.parametrize("args", [["--repeat", "0"], ["--iterations", "0"], ["--duration", "0"]])
+def test_bench_mpc_bad_input_exits_2(capsys, args):
+    assert tune.cli.main(["bench", "mpc", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and args[0] in err

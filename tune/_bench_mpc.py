@@ -6,13 +6,16 @@ The RTF is wall seconds per simulated second on one core (run with
 ``calc_diff``, ``policy_s`` the Riccati feedback evaluations between solves, ``sim_s``
 the wall time inside ``Backend.step`` (the simulator alone, pushes included), and
 ``other_s`` the rest of the loop (state and contact read-out, CoM, logging, torque
-assembly).
+assembly). ``reference_rtf`` is the same episode loop on the same simulator under the
+joint PD controller of `sim` (standing), measured in the same process: on a noisy
+machine ``rtf_over_reference`` travels better than the RTF itself.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import time
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
@@ -110,6 +113,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=10.0,
                         help="simulated seconds (default: 10)")
     parser.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="walks timed; the medians are reported (default: 1)")
     # The paper's robust weights: the plan this MPC walks for the whole 10 s on G1
     # (beta = gamma = 0 falls at ~2.6 s, which would time 2.6 s, not the walk).
     add_weight_arguments(parser, beta=70.0, gamma=30.0)
@@ -123,6 +128,8 @@ def _check(args: argparse.Namespace) -> tuple[Any, Simulator]:
 
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise TuneError(f"--duration must be > 0 s, got {args.duration:g}")
+    if args.repeat < 1:
+        raise TuneError(f"--repeat must be >= 1, got {args.repeat}")
     simulator = parse_simulator(args.sim)
     return parse_robot(args.robot), simulator
 
@@ -140,14 +147,39 @@ def run(args: argparse.Namespace) -> dict:
                         t_stop_walk=args.duration - t_start)
     from ._cmd_walk import mpc_settings_from_args
 
-    r = run_mpc_episode(robot, gait, weights_from_args(args), duration=args.duration,
-                        backend=simulator, mu_max=args.mu_max,
-                        settings=mpc_settings_from_args(args))
+    settings = mpc_settings_from_args(args)
+    runs = [
+        _timed_walk(robot, gait, weights_from_args(args), args, simulator, settings)
+        for _ in range(args.repeat)
+    ]
+    r, out = runs[0]
+    for key in _MEDIAN_KEYS:
+        out[key] = statistics.median(o[key] for _, o in runs)
+    out["repeat"] = args.repeat
+    out["fell"] = any(o["fell"] for _, o in runs)
+    out["reference_rtf"] = _reference_rtf(robot, simulator, min(args.duration, 5.0))
+    out["rtf_over_reference"] = out["rtf"] / out["reference_rtf"]
+    # Keep the MPC settings that shape the cost of a solve next to the figures.
+    s = r.controller.settings
+    out["mpc"] = {k: getattr(s, k) for k in ("horizon", "knot_dt", "replan_period", "iterations")}
+    return out
+
+
+#: Figures of `run` reported as the median over ``--repeat`` walks.
+_MEDIAN_KEYS = (
+    "wall_s", "rtf", "solver_s", "linearization_s", "policy_s", "sim_s", "other_s",
+    "solver_rtf", "linearization_rtf", "sim_rtf", "ms_per_solve",
+)
+
+
+def _timed_walk(robot, gait, weights, args, simulator, settings) -> tuple[MPCEpisode, dict]:
+    r = run_mpc_episode(robot, gait, weights, duration=args.duration,
+                        backend=simulator, mu_max=args.mu_max, settings=settings)
     ep, stats = r.episode, r.controller.stats
     simulated = ep.duration
     wall = ep.wall_s
     per = (lambda x: x / simulated) if simulated > 0 else (lambda x: math.nan)
-    out = {
+    return r, {
         "robot": robot.name,
         "sim": simulator.value,
         "velocity": args.velocity,
@@ -172,7 +204,12 @@ def run(args: argparse.Namespace) -> dict:
         "ms_per_solve": 1e3 * stats.solve_time / stats.solves if stats.solves else math.nan,
         "knots": r.controller.settings.knots,
     }
-    # Keep the MPC settings that shape the cost of a solve next to the figures.
-    s = r.controller.settings
-    out["mpc"] = {k: getattr(s, k) for k in ("horizon", "knot_dt", "replan_period", "iterations")}
-    return out
+
+
+def _reference_rtf(robot, simulator: Simulator, duration: float) -> float:
+    """RTF of the episode loop standing under `sim.PDController` (same process)."""
+    import sim
+
+    with sim.make_backend(simulator.value, robot) as b:
+        ep = sim.run_episode(b, sim.PDController(robot), duration=duration)
+    return ep.wall_s / ep.duration
