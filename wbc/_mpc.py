@@ -43,10 +43,9 @@ _log = logging.getLogger(__name__)
 #: from knot to knot after each lift-off, and the feet slipped on low friction).
 MPC_WEIGHTS = WholeBodyWeights(wrench=1.0, torque=1e-2)
 
-#: The robot `MPC_WEIGHTS` were tuned on (G1): its weight m g and its m g h (h the
-#: standing CoM height), by which `default_weights` rescales them for other robots.
-_REFERENCE_WEIGHT = 33.34114202 * 9.81  # [N]
-_REFERENCE_MOMENT = 33.34114202 * 9.81 * 0.6792725320628171  # [N m]
+#: The built-in robot `MPC_WEIGHTS` were tuned on; `default_weights` rescales them by
+#: its weight m g and its m g h (h the standing CoM height).
+_REFERENCE_ROBOT = "g1"
 
 
 def default_weights(robot) -> WholeBodyWeights:
@@ -58,12 +57,15 @@ def default_weights(robot) -> WholeBodyWeights:
     With G1's weights unchanged Talos, 2.7 times heavier, fell at 1.4 s while stepping
     in place; rescaled, it walks the 10 s profile. G1 gets `MPC_WEIGHTS` exactly.
     """
-    weight = robot.mass * 9.81
-    moment = weight * robot.com_height
+    import robots  # cached per process
+
+    ref = robots.load(_REFERENCE_ROBOT)
+    weight = robot.mass / ref.mass
+    moment = weight * robot.com_height / ref.com_height
     return dataclasses.replace(
         MPC_WEIGHTS,
-        torque=MPC_WEIGHTS.torque * (_REFERENCE_MOMENT / moment) ** 2,
-        wrench=MPC_WEIGHTS.wrench * (_REFERENCE_WEIGHT / weight) ** 2,
+        torque=MPC_WEIGHTS.torque / moment**2,
+        wrench=MPC_WEIGHTS.wrench / weight**2,
     )
 
 
