@@ -29,6 +29,14 @@ def _episode(beta: float, gamma: float, duration: float, pushes=(), friction=1.0
     return robot, plan, episode
 
 
+def _walking_velocity(episode, plan) -> tuple[float, float]:
+    """Mean forward CoM velocity from 3 s to 8 s, measured and planned. [m/s]"""
+    walking = (episode.t > 3.0) & (episode.t < 8.0)
+    measured = float(np.mean(episode.com_vel[walking, 0]))
+    planned = float(np.mean([plan.sample(t).com_velocity[0] for t in episode.t[walking][::50]]))
+    return measured, planned
+
+
 @pytest.mark.slow
 def test_g1_walks_the_scenario_one_profile_at_half_a_metre_per_second():
     # Step in place 2 s, walk at v_des = 0.5 m/s until 8 s, step in place again: 10 s,
@@ -36,9 +44,7 @@ def test_g1_walks_the_scenario_one_profile_at_half_a_metre_per_second():
     # the steps: the plan itself walks at about 0.29 m/s, and the robot follows it.
     robot, plan, episode = _episode(70.0, 30.0, 10.0)
     assert not episode.fell, episode.summary()
-    walking = (episode.t > 3.0) & (episode.t < 8.0)
-    measured = float(np.mean(episode.com_vel[walking, 0]))
-    planned = float(np.mean([plan.sample(t).com_velocity[0] for t in episode.t[walking][::50]]))
+    measured, planned = _walking_velocity(episode, plan)
     assert planned > 0.25
     assert measured == pytest.approx(planned, abs=0.05)
     com_error = max(
@@ -58,9 +64,7 @@ def test_talos_walks_the_same_profile_with_the_same_defaults():
     # about 0.32 m/s.
     robot, plan, episode = _episode(70.0, 30.0, 10.0, robot="talos")
     assert not episode.fell, episode.summary()
-    walking = (episode.t > 3.0) & (episode.t < 8.0)
-    measured = float(np.mean(episode.com_vel[walking, 0]))
-    planned = float(np.mean([plan.sample(t).com_velocity[0] for t in episode.t[walking][::50]]))
+    measured, planned = _walking_velocity(episode, plan)
     assert planned > 0.25
     assert measured == pytest.approx(planned, abs=0.05)
     assert abs(episode.com[-1, 2] - robot.com_height) < 0.03

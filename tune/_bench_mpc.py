@@ -156,7 +156,8 @@ def run(args: argparse.Namespace) -> dict:
     for key in _MEDIAN_KEYS:
         out[key] = statistics.median(o[key] for _, o in runs)
     out["repeat"] = args.repeat
-    out["fell"] = any(o["fell"] for _, o in runs)
+    falls = [o["fall_time"] for _, o in runs if o["fell"]]
+    out["fell"], out["fall_time"] = bool(falls), (falls[0] if falls else None)
     out["reference_rtf"] = _reference_rtf(robot, simulator, min(args.duration, 5.0))
     out["rtf_over_reference"] = out["rtf"] / out["reference_rtf"]
     # Keep the MPC settings that shape the cost of a solve next to the figures.
