@@ -54,6 +54,11 @@ def test_process_pool_and_dask_local_cluster_give_the_same_history(tmp_path):
     assert len({r.seed for r in pool.history}) == 10
 
 
+def _deaths(run_dir) -> list[tuple[int, int, str]]:
+    events = tune._optimize.run_info(run_dir)["events"]
+    return [(e["call"], e["attempt"], e["kind"]) for e in events]
+
+
 def test_a_dying_worker_is_recorded_retried_then_scored_as_a_fall(tmp_path):
     # Call 2 kills its worker once (the retry succeeds); call 3 kills it every time.
     s1 = _quadratic(crash_calls=[2], crash_once=True)
@@ -68,16 +73,49 @@ def test_a_dying_worker_is_recorded_retried_then_scored_as_a_fall(tmp_path):
     r2 = once.history[2]
     assert r2.status is EvalStatus.OK and r2.attempts == 2
     assert _history(once) == _history(clean)  # the retry changed nothing
-    events = tune._optimize.run_info(tmp_path / "once")["events"]
-    assert [e["call"] for e in events if e["kind"] == "worker-died"] == [2]
+    # Call 3 may still be running on the other worker when call 2 breaks the pool: then
+    # both are lost together and neither can be blamed until each is retried alone.
+    assert _deaths(tmp_path / "once") in (
+        [(2, 1, "worker-died")],
+        [(2, 1, "pool-broken"), (3, 1, "pool-broken")],
+    )
+    assert tune.report_summary(once)["worker_deaths"] == 1
 
     r3 = always.history[3]
     assert r3.status is EvalStatus.WORKER_DIED and r3.fell and r3.attempts == 2
     fall_cost = tune.make_objective(s2).fall_cost
     assert r3.cost == fall_cost
-    died = [e for e in tune._optimize.run_info(tmp_path / "always")["events"]]
-    assert [e["call"] for e in died].count(3) == 2
+    assert [c for c, _, _ in _deaths(tmp_path / "always")].count(3) == 2
+    assert _deaths(tmp_path / "always")[-1] == (3, 2, "worker-died")  # alone: its own
+    assert tune.report_summary(always)["worker_deaths"] == 2
     assert all(r.status is EvalStatus.OK for r in always.history if r.call != 3)
+
+
+def test_a_broken_pool_blames_no_bystander():
+    # One worker: call 3 is queued behind call 2 when call 2 crashes, so the pool fails
+    # both at once. Both are retried alone; only the one that crashes again is scored.
+    from tune._executors import EvaluationPool, PendingEvaluation, run_batch
+
+    objective = tune.make_objective(_quadratic(crash_calls=[2]), seed=3)
+    items = [
+        PendingEvaluation(call=c, weights=dict(MINIMUM), seed=tune.evaluation_seed(3, c))
+        for c in (1, 2, 3)
+    ]
+    deaths, results = [], {}
+    with EvaluationPool(workers=1) as pool:
+        run_batch(
+            pool,
+            objective,
+            items,
+            on_finished=lambda it, ev, n: results.__setitem__(it.call, (ev.status, n)),
+            on_worker_death=lambda it, n, msg, suspects: deaths.append((it.call, n, suspects)),
+        )
+    assert deaths == [(2, 1, (2, 3)), (3, 1, (2, 3)), (2, 2, (2,))]
+    assert results == {
+        1: (EvalStatus.OK, 1),
+        2: (EvalStatus.WORKER_DIED, 2),  # died again alone: its own crash
+        3: (EvalStatus.OK, 2),  # a bystander: its solo retry is its result
+    }
 
 
 def _cli(*args, **kw):

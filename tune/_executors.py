@@ -5,6 +5,10 @@ a worker dies (a native crash breaks a whole `ProcessPoolExecutor`). `run_batch`
 batch of evaluations on it, retries the ones a dead worker took with it (each alone, so
 a crash can only hit the point that caused it), and scores a point whose worker dies
 twice as a fall with status ``worker-died``.
+
+A broken process pool fails every evaluation in flight or queued at once, and nothing
+says which of them crashed it: those deaths are reported with all the calls that went
+down together (``suspects``), and the solo retries tell the culprit from the bystanders.
 """
 
 from __future__ import annotations
@@ -144,32 +148,41 @@ def run_batch(
     items: Sequence[PendingEvaluation],
     *,
     on_finished: Callable[[PendingEvaluation, Evaluation, int], None],
-    on_worker_death: Callable[[PendingEvaluation, int, str], None],
+    on_worker_death: Callable[[PendingEvaluation, int, str, tuple[int, ...]], None],
 ) -> None:
     """Evaluate ``items`` on ``pool``, calling ``on_finished(item, evaluation, attempts)``
     as each one finishes (in completion order).
 
     A future that fails (its worker process died: `BrokenProcessPool`, Dask's
-    `KilledWorker`, ...) is reported through ``on_worker_death`` and retried alone on a
-    rebuilt pool; after `MAX_ATTEMPTS` the point is scored as a fall with status
-    ``worker-died``. The objective itself never raises (`evaluate_safely`).
+    `KilledWorker`, ...) is reported through
+    ``on_worker_death(item, attempt, message, suspects)`` and retried alone on a rebuilt
+    pool; after `MAX_ATTEMPTS` the point is scored as a fall with status ``worker-died``.
+    ``suspects`` are the calls that failed together with it (itself included, sorted):
+    ``(item.call,)`` when the death is its own, several calls when a broken pool took
+    them all and the one that crashed it is not known. The objective itself never raises
+    (`evaluate_safely`).
     """
     attempts = {it.call: 1 for it in items}
     futures = {pool.submit(evaluate_safely, objective, it.weights, it.seed): it for it in items}
-    died: list[PendingEvaluation] = []
+    died: list[tuple[PendingEvaluation, str]] = []
     for fut in cf.as_completed(futures):
         it = futures[fut]
         try:
             evaluation = fut.result()
         except Exception as e:
-            on_worker_death(it, attempts[it.call], _describe(e))
-            died.append(it)
+            died.append((it, _describe(e)))
             continue
         on_finished(it, evaluation, attempts[it.call])
     if not died:
         return
+    died.sort(key=lambda d: d[0].call)
+    # A process pool breaks once and fails everything it held; Dask fails tasks one by one.
+    broken_together = pool.kind is not ExecutorKind.DASK
+    for it, message in died:
+        suspects = tuple(d.call for d, _ in died) if broken_together else (it.call,)
+        on_worker_death(it, attempts[it.call], message, suspects)
     pool.rebuild()
-    for it in sorted(died, key=lambda x: x.call):
+    for it, _ in died:
         while True:
             attempts[it.call] += 1
             t0 = time.perf_counter()
@@ -178,7 +191,7 @@ def run_batch(
                 evaluation = fut.result()
             except Exception as e:
                 message = _describe(e)
-                on_worker_death(it, attempts[it.call], message)
+                on_worker_death(it, attempts[it.call], message, (it.call,))
                 pool.rebuild()
                 if attempts[it.call] >= MAX_ATTEMPTS:
                     evaluation = Evaluation.failure(

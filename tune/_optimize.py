@@ -319,9 +319,16 @@ def _loop(
                         )
                     )
 
-            def died(it: PendingEvaluation, attempt: int, message: str) -> None:
-                _log.warning("call %d: worker died (attempt %d): %s", it.call, attempt, message)
-                store.log_event(it.call, attempt, "worker-died", message)
+            def died(
+                it: PendingEvaluation, attempt: int, message: str, suspects: tuple[int, ...]
+            ) -> None:
+                if len(suspects) == 1:
+                    kind = "worker-died"
+                else:  # one crash took them all; the solo retries tell which
+                    kind = "pool-broken"
+                    message += f" (the pool broke under calls {', '.join(map(str, suspects))})"
+                _log.warning("call %d: %s (attempt %d): %s", it.call, kind, attempt, message)
+                store.log_event(it.call, attempt, kind, message)
 
             run_batch(pool, objective, todo, on_finished=finished, on_worker_death=died)
         bo.tell(points, [done[c].cost for c in calls])

@@ -55,7 +55,7 @@ def report_summary(result: OptimizeResult) -> dict[str, Any]:
         "calls_requested": info["meta"].get("calls"),
         "falls": sum(bool(r.fell) for r in history),
         "statuses": statuses,
-        "worker_deaths": sum(e["kind"] == "worker-died" for e in info["events"]),
+        "worker_deaths": _worker_deaths(info["events"]),
         "best_cost": result.best_cost,
         "best_weights": result.best_weights,
         "best_call": result.best_call,
@@ -66,6 +66,13 @@ def report_summary(result: OptimizeResult) -> dict[str, Any]:
         "best_so_far": result.best_so_far.tolist(),
         "median_evaluation_wall_s": float(np.median(walls)) if walls else None,
     }
+
+
+def _worker_deaths(events: list[dict[str, Any]]) -> int:
+    """Worker processes lost: each own death, plus one per pool that broke under several
+    calls at once (their events share one message naming them all)."""
+    own = sum(e["kind"] == "worker-died" for e in events)
+    return own + len({e["message"] for e in events if e["kind"] == "pool-broken"})
 
 
 def write_report(run_dir: str | Path, *, replay: bool = True) -> dict[str, Any]:
