@@ -19,6 +19,8 @@ from ._urdf import links_without_inertial
 
 _log = logging.getLogger(__name__)
 
+_NO_POINTS = FootContact.from_points(np.empty((0, 3)), np.empty((0, 3)))
+
 GRAVITY = 9.81  # [m/s^2]
 
 
@@ -136,6 +138,7 @@ class PyBulletBackend(Backend):
         # Base inertial frame in the root frame: PyBullet's base pose is that frame's.
         self._com_in_base = np.array(info[3])
         self._rot_com_in_base = _quat_to_rot(*info[4])
+        self._rot_base_in_com = np.ascontiguousarray(self._rot_com_in_base.T)
         self._quat_com_in_base = tuple(info[4])
         self._feet = {side: frozenset(self._link_index(n) for n in names)
                       for side, names in self._foot_link_names().items()}
@@ -151,43 +154,49 @@ class PyBulletBackend(Backend):
 
     # -------------------------------------------------------------- Backend API
     def state(self) -> tuple[np.ndarray, np.ndarray]:
+        # Read once per simulator step: plain float arithmetic where NumPy's call
+        # overhead would dominate (np.cross of two 3-vectors costs ~17 us).
         p, cid, body = self._p, self._cid, self._body
         pos_c, quat_c = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         lin_c, ang = p.getBaseVelocity(body, physicsClientId=cid)
-        rot_c = _quat_to_rot(*quat_c)
-        rot = rot_c @ self._rot_com_in_base.T
+        rot = _quat_to_rot(*quat_c) @ self._rot_base_in_com
         com_offset = rot @ self._com_in_base
-        pos = np.asarray(pos_c) - com_offset
-        ang = np.asarray(ang)
-        lin = np.asarray(lin_c) - np.cross(ang, com_offset)
+        ox, oy, oz = com_offset.tolist()
+        ax, ay, az = ang
         states = p.getJointStates(body, self._joints, physicsClientId=cid)
         nu = self.robot.nu
         q = np.empty(7 + nu)
         v = np.empty(6 + nu)
-        q[:3] = pos
+        q[0] = pos_c[0] - ox
+        q[1] = pos_c[1] - oy
+        q[2] = pos_c[2] - oz
         q[3:7] = _rot_to_quat(rot)
-        v[:3] = rot.T @ lin
-        v[3:6] = rot.T @ ang
-        for i, s in enumerate(states):
-            q[7 + i] = s[0]
-            v[6 + i] = s[1]
+        # lin = lin_c - ang x com_offset, then both in the root frame.
+        lin = np.array([lin_c[0] - (ay * oz - az * oy), lin_c[1] - (az * ox - ax * oz),
+                        lin_c[2] - (ax * oy - ay * ox)])
+        rot_t = rot.T
+        v[:3] = rot_t @ lin
+        v[3:6] = rot_t @ np.array(ang)
+        q[7:] = [s[0] for s in states]
+        v[6:] = [s[1] for s in states]
         return q, v
 
     def contact_wrenches(self) -> dict[Side, FootContact]:
-        pts: dict[Side, list] = {side: [] for side in self._feet}
+        rows: dict[Side, list] = {side: [] for side in self._feet}
+        foot_side = self._foot_side
         for c in self._contact_points():
-            side = self._foot_side.get(c[3])
+            side = foot_side.get(c[3])
             if side is not None:
-                force = (c[9] * np.asarray(c[7]) + c[10] * np.asarray(c[11])
-                         + c[12] * np.asarray(c[13]))
-                pts[side].append((c[6], force))
+                # position on the robot, normal, normal force, two friction directions and forces
+                rows[side].append((*c[6], *c[7], c[9], c[10], *c[11], c[12], *c[13]))
         out = {}
-        for side, lst in pts.items():
-            if lst:
-                out[side] = FootContact.from_points(np.array([x[0] for x in lst]),
-                                                    np.array([x[1] for x in lst]))
-            else:
-                out[side] = FootContact.from_points(np.empty((0, 3)), np.empty((0, 3)))
+        for side, lst in rows.items():
+            if not lst:
+                out[side] = _NO_POINTS
+                continue
+            a = np.array(lst)
+            force = a[:, 3:6] * a[:, 6:7] + a[:, 7:8] * a[:, 8:11] + a[:, 11:12] * a[:, 12:15]
+            out[side] = FootContact.from_points(a[:, 0:3], force)
         return out
 
     def non_foot_contact(self) -> bool:
