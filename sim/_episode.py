@@ -273,31 +273,36 @@ def run_episode(
     stance_force = STANCE_FRACTION * robot.mass * GRAVITY
     slip = np.zeros(2)
     prev_pos = np.full((2, 3), np.nan)
-    prev_contact = np.zeros(2, dtype=bool)
+    prev_contact = [False, False]
     feet_pos = np.empty((2, 3))
     fell, fall_time, reason = False, math.nan, FallReason.NONE
     i_log = 0
     progress_every = max(1, n_steps // 100)
     wall0 = _time.perf_counter()
     k = 0
+    # Once per simulator step: scalar arithmetic for the two feet (NumPy's per-call
+    # overhead on 2-vectors would cost more than the simulator's own step).
     while True:
         t = k * dt
-        finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(v)))
-        if not finite or np.abs(v).max() > BLOW_UP_SPEED or backend.unstable():
+        # A sum overflows only for states that are blown up anyway.
+        finite = math.isfinite(q.sum()) and math.isfinite(v.sum())
+        if not finite or max(v.max(), -v.min()) > BLOW_UP_SPEED or backend.unstable():
             fell, fall_time, reason = True, t, FallReason.BLOW_UP
         wrenches = backend.contact_wrenches()
+        w_feet = (wrenches[FEET[0]], wrenches[FEET[1]])
         if finite:
             pin.centerOfMass(model, data, q, v)
             for j, fid in enumerate(sole_ids):
                 feet_pos[j] = pin.updateFramePlacement(model, data, fid).translation
         else:
             feet_pos[:] = np.nan
-        fn = np.array([wrenches[s].normal_force for s in FEET])
-        contact = fn > stance_force
-        both = contact & prev_contact
-        if both.any():
-            step = np.linalg.norm(feet_pos[:, :2] - prev_pos[:, :2], axis=1)
-            slip[both] += step[both]
+        fn = (w_feet[0].normal_force, w_feet[1].normal_force)
+        contact = [fn[0] > stance_force, fn[1] > stance_force]
+        for j in (0, 1):
+            if contact[j] and prev_contact[j]:
+                dx = float(feet_pos[j, 0] - prev_pos[j, 0])
+                dy = float(feet_pos[j, 1] - prev_pos[j, 1])
+                slip[j] += math.sqrt(dx * dx + dy * dy)
         prev_pos[:] = feet_pos
         prev_contact = contact
         if not fell:
@@ -309,7 +314,7 @@ def run_episode(
         tau = None
         if not last:
             tau = np.asarray(controller(t, q, v), dtype=float)
-            if tau.shape == (nu,) and not np.all(np.isfinite(tau)):
+            if tau.shape == (nu,) and not math.isfinite(tau.sum()):
                 if not fell:
                     fell, fall_time, reason = True, t, FallReason.BAD_TORQUE
                 last = stop_on_fall
@@ -327,19 +332,22 @@ def run_episode(
             buf["foot_position"][i_log] = feet_pos
             buf["foot_slip"][i_log] = slip
             buf["foot_contact"][i_log] = contact
-            ft_sum = np.zeros(2)
-            for j, s in enumerate(FEET):
-                w = wrenches[s]
+            fx = fy = fn_sum = zx = zy = 0.0
+            for j in (0, 1):
+                w = w_feet[j]
                 buf["foot_normal"][i_log, j] = w.normal_force
                 buf["foot_tangential"][i_log, j] = w.tangential_force
                 buf["foot_cop"][i_log, j] = w.cop
                 if contact[j]:
-                    ft_sum += w.tangential_force
-            fn_sum = float(fn[contact].sum())
+                    f = w.normal_force
+                    fx += w.tangential_force[0]
+                    fy += w.tangential_force[1]
+                    fn_sum += f
+                    zx += f * w.cop[0]
+                    zy += f * w.cop[1]
             if fn_sum > 0:
-                cops = np.array([wrenches[s].cop[:2] for s in FEET])
-                buf["zmp"][i_log] = (fn[contact, None] * cops[contact]).sum(axis=0) / fn_sum
-                buf["rcof"][i_log] = np.linalg.norm(ft_sum) / fn_sum
+                buf["zmp"][i_log] = (zx / fn_sum, zy / fn_sum)
+                buf["rcof"][i_log] = math.sqrt(fx * fx + fy * fy) / fn_sum
             i_log += 1
         if last:
             break
