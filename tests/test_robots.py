@@ -1,5 +1,6 @@
 """Loading the built-in humanoids and every error path of `robots`."""
 
+import re
 import shutil
 
 import numpy as np
@@ -53,7 +54,7 @@ def test_robot_is_immutable():
 
 
 def test_unknown_robot_lists_known_ones():
-    with pytest.raises(RobotError, match="unknown robot 'atlas'.*g1, talos"):
+    with pytest.raises(RobotError, match=r"unknown robot 'atlas'.*g1, talos"):
         robots.load("atlas")
 
 
@@ -80,7 +81,7 @@ def test_from_urdf_loads_any_humanoid():
 
 def test_missing_urdf():
     _, kwargs = _g1_args()
-    with pytest.raises(RobotError, match="URDF not found: /nonexistent.urdf"):
+    with pytest.raises(RobotError, match=re.escape("URDF not found: /nonexistent.urdf")):
         robots.from_urdf("/nonexistent.urdf", **kwargs)
 
 
@@ -95,18 +96,20 @@ def test_missing_mesh_directory(tmp_path):
     shutil.copy(g1.urdf_path, urdf)
     text = urdf.read_text().replace("package://example-robot-data/robots/g1_description/", "../")
     urdf.write_text(text)
-    with pytest.raises(RobotError, match="mesh ../meshes/.* not found"):
+    with pytest.raises(RobotError, match=r"mesh \.\./meshes/.* not found"):
         robots.from_urdf(urdf, **kwargs)
 
 
 def test_unknown_frames_suggest_close_matches():
     g1, kwargs = _g1_args()
     bad = SoleSpec(parent_frame="left_ankle_rol_link", length=0.17, width=0.05)
-    with pytest.raises(RobotError, match="'left_ankle_rol_link' does not exist.*left_ankle_roll_link"):
+    with pytest.raises(
+        RobotError, match=r"'left_ankle_rol_link' does not exist.*left_ankle_roll_link"
+    ):
         robots.from_urdf(g1.urdf_path, **{**kwargs, "left_sole": bad})
-    with pytest.raises(RobotError, match="'torso' does not exist.*torso_link"):
+    with pytest.raises(RobotError, match=r"'torso' does not exist.*torso_link"):
         robots.from_urdf(g1.urdf_path, **{**kwargs, "torso_frame": "torso"})
-    with pytest.raises(RobotError, match="joint 'left_knee' does not exist.*left_knee_joint"):
+    with pytest.raises(RobotError, match=r"joint 'left_knee' does not exist.*left_knee_joint"):
         robots.from_urdf(g1.urdf_path, **{**kwargs, "standing": {"left_knee": 0.3}})
 
 
@@ -129,7 +132,7 @@ def test_bad_sole_and_srdf():
     sole_r = SoleSpec(parent_frame="right_sole_link", length=0.2, width=0.1)
     common = dict(package_dirs=[robots.share_dir()], left_sole=sole, right_sole=sole_r,
                   torso_frame="torso_2_link")
-    with pytest.raises(RobotError, match="no configuration 'crouch'.*half_sitting"):
+    with pytest.raises(RobotError, match=r"no configuration 'crouch'.*half_sitting"):
         robots.from_urdf(talos.urdf_path, standing="crouch", srdf_path=srdf, **common)
     with pytest.raises(RobotError, match="give srdf_path"):
         robots.from_urdf(talos.urdf_path, standing="half_sitting", **common)
