@@ -37,6 +37,10 @@ FRICTION_SIDES = 8
 U_REGULARIZATION = 1e-6
 #: Pull of each step towards the nominal (in-place, ``step_width`` apart) step. [1/m²]
 STEP_REGULARIZATION = 1e-4
+#: End the walk at rest with the CoM (= ZMP) over the centre of the final double
+#: support, not anywhere in it: a robot stopped with its ZMP on the toe edge is one
+#: disturbance away from tipping over (β = 0 plans otherwise end exactly there).
+CENTERED_REST = True
 #: Largest constraint violation accepted in a returned solution (m, or RCoF units).
 FEASIBILITY_TOLERANCE = 1e-5
 
@@ -228,6 +232,13 @@ def build_qp(
         r2[a * nv + n - 1] -= 1.0
         eq_rows.append(r2)
         eq_rhs.append(-(powers[n] * zeta0 + m_zeta[n, 0] * z_init))
+        if CENTERED_REST:
+            # z_N at the centre of the final support box (the final two footholds' midpoint).
+            r3 = np.zeros(2 * nv)
+            r3[a * nv + n - 1] = 1.0
+            r3[a * nv + n : (a + 1) * nv] = -axes[a].ref_p[n - 1]
+            eq_rows.append(r3)
+            eq_rhs.append(axes[a].ref0[n - 1])
 
     # Nominal footstep: in place, step_width from the stance foot, outward.
     lateral_sign = np.array([1.0 if side.value == "left" else -1.0 for side in schedule.sides])
@@ -319,7 +330,7 @@ def build_qp(
         lo.append(lo_a - d0)
         hi.append(hi_a - d0)
     rows["reachability"] = slice(start, start + 2 * m)
-    rows["boundary"] = slice(0, 4)
+    rows["boundary"] = slice(0, len(eq_rows))
     qp = PlannerQP(
         H=h,
         g=g,

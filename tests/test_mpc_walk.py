@@ -71,6 +71,21 @@ def test_talos_walks_the_same_profile_with_the_same_defaults():
 
 
 @pytest.mark.slow
+def test_talos_walks_a_fast_plan_through_the_stop():
+    # beta = 0, gamma = 30 plans about 0.46 m/s for Talos. It used to fall at 8.9 s,
+    # after the stop, when the plan ended at rest with the CoM on the toe edge of the
+    # feet; the plan's rest is now centred over them and the whole walk holds.
+    robot, plan, episode = _episode(0.0, 30.0, 10.0, robot="talos")
+    assert not episode.fell, episode.summary()
+    measured, planned = _walking_velocity(episode, plan)
+    assert planned > 0.42
+    assert measured == pytest.approx(planned, abs=0.05)
+    last_two = np.mean([f.position[:2] for f in plan.footsteps[-2:]], axis=0)
+    assert np.linalg.norm(episode.com[-1, :2] - last_two) < 0.03  # stopped over its feet
+    assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
+
+
+@pytest.mark.slow
 def test_planner_weights_decide_whether_g1_walks():
     # The same 4 s of the profile (walking starts at 2 s): the plan with beta = gamma = 0
     # asks for 0.5 m/s from a standstill with the ZMP on the sole edge; G1's whole body

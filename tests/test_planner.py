@@ -222,3 +222,23 @@ def test_measured_initial_state_is_respected(g1):
     np.testing.assert_allclose(s.com_acceleration[:2], [0.2, -0.3], atol=1e-9)
     for side in Side:
         np.testing.assert_allclose(s.feet[side].position, feet[side], atol=1e-12)
+
+
+@pytest.mark.parametrize("robot_name", ["g1", "talos"])
+@pytest.mark.parametrize(
+    "weights", [Weights.uniform(), Weights.uniform(beta=0, gamma=10)], ids=["b0g0", "b0g10"]
+)
+def test_the_walk_ends_at_rest_over_the_middle_of_the_feet(robot_name, weights, request):
+    # Without a ZMP-margin weight the stop used to end at rest with the CoM on the toe
+    # edge of the final feet (80 mm ahead of their middle on G1), where the closed loop
+    # tipped over once stopped. The terminal rest is now centred over the final support.
+    robot = request.getfixturevalue(robot_name)
+    plan = _plan(robot, weights, gait=Gait(velocity=0.5))
+    end = plan.sample(plan.duration)
+    last_two = np.array([f.position[:2] for f in plan.footsteps[-2:]])
+    np.testing.assert_allclose(end.com_position[:2], last_two.mean(axis=0), atol=TOL)
+    np.testing.assert_allclose(end.zmp, last_two.mean(axis=0), atol=TOL)
+    np.testing.assert_allclose(end.com_velocity[:2], 0.0, atol=TOL)
+    # ...and the plan still walks: it is the stop that changed, not the speed.
+    walking = [plan.sample(t).com_velocity[0] for t in np.arange(3.0, 8.0, 0.05)]
+    assert np.mean(walking) > 0.4
