@@ -77,35 +77,6 @@ def test_steps_in_place_5_s(g1):
     assert err.max() < 0.02, err.max()
 
 
-@pytest.mark.parametrize(
-    ("t", "early"),
-    [(0.62, True), (0.45, False)],
-    ids=["80ms-before-landing", "250ms-before-landing"],
-)
-def test_a_swing_foot_already_down_before_its_landing_stands(g1, t, early):
-    # Stepping in place, the first step lands at 0.7 s; the measured state has both soles
-    # flat on the ground. 80 ms before the landing (the plan still 13 mm up) that is an
-    # early touch-down: the prediction stands on the foot, at its planned foothold,
-    # until 0.7 s. 250 ms before (still mid-swing, landing out of the window) it is not.
-    gait = planner.Gait(velocity=0.0, duration=3.0, t_start_walk=0.0, t_stop_walk=0.0)
-    plan = planner.plan(g1, gait, WEIGHTS)
-    swing = next(f for f in plan.footsteps if f.t_start > 0.0)
-    assert swing.t_start == pytest.approx(0.7)
-    assert plan.sample(t).feet[swing.side].position[2] > 0.01  # the plan has it in the air
-    mpc = wbc.MPC(g1, plan)
-    mpc.reset(t, g1.q_standing, np.zeros(g1.nv))
-    sides = [stage.contacts.sides for stage in mpc.problem.running]
-    dt = mpc.settings.knot_dt
-    before = [k for k in range(len(sides)) if t + k * dt < swing.t_start - 1e-9]
-    after = [k for k in range(len(sides)) if t + k * dt >= swing.t_start + 1e-9]
-    assert mpc.stats.early_touchdowns == int(early)
-    assert all((swing.side in sides[k]) == early for k in before)
-    assert all(swing.side in sides[k] for k in after)
-    if early:  # standing on the planned foothold, not where the swing would be
-        placement = mpc.problem.running[before[0]].contacts.placements[swing.side]
-        np.testing.assert_allclose(placement.translation, swing.position, atol=1e-12)
-
-
 class _FailingTicks:
     """Wraps the MPC: every solve (retries included) during the ticks in ``ticks`` (ms) fails,
     in turn by raising LinAlgError (first), by returning NaN controls (a diverged solve) and
@@ -191,8 +162,6 @@ def test_solver_failure_keeps_the_previous_policy(g1, monkeypatch):
         ({"initial_iterations": 2.5}, "initial_iterations"),
         ({"max_solve_time": -1.0}, "max_solve_time"),
         ({"touchdown_height": 0}, "touchdown_height"),
-        ({"early_touchdown_window": -0.1}, "early_touchdown_window"),
-        ({"early_touchdown_height": 0}, "early_touchdown_height"),
     ],
 )
 def test_settings_validation_names_the_field(kwargs, field):

@@ -202,7 +202,6 @@ def _timed_walk(robot, gait, weights, args, simulator, settings) -> tuple[MPCEpi
         "iterations": stats.iterations,
         "failures": stats.failures,
         "late_touchdowns": stats.late_touchdowns,
-        "early_touchdowns": stats.early_touchdowns,
         "ms_per_solve": 1e3 * stats.solve_time / stats.solves if stats.solves else math.nan,
         "knots": r.controller.settings.knots,
     }

@@ -208,8 +208,7 @@ def run(args: argparse.Namespace) -> int:
              "solves": stats.solves, "failures": stats.failures,
              "iterations": stats.iterations, "solve_s": stats.solve_time,
              "linearization_s": stats.linearization_time, "policy_s": stats.policy_time,
-             "late_touchdowns": stats.late_touchdowns,
-             "early_touchdowns": stats.early_touchdowns},
+             "late_touchdowns": stats.late_touchdowns},
         files=[str(f) for f in files],
     )
     files[2].write_text(json.dumps(summary, indent=2))

@@ -85,12 +85,6 @@ class MPCSettings:
             tick with a tiny regularization takes steps the next tick cannot undo.
         touchdown_height: a foot the plan puts on the ground but that is still higher
             than this is treated as swinging (late touch-down). [m]
-        early_touchdown_window, early_touchdown_height: a foot the plan still swings
-            at least twice that height above the ground, due to land within
-            ``early_touchdown_window`` s, whose lowest sole corner is already within
-            ``early_touchdown_height`` of the ground is treated as landed (early
-            touch-down): the prediction puts it in contact, on its planned foothold,
-            until the planned landing. [s, m]
         weights: the cost weights; None: `default_weights` of the robot (`MPC_WEIGHTS`
             rescaled to its size).
         dynamics: contact model of the prediction. The default Baumgarte gains make the
@@ -119,8 +113,6 @@ class MPCSettings:
     max_solve_time: float = math.inf  # [s]
     regularization: float = 1e-4  # smallest Q_uu regularization of the iLQG
     touchdown_height: float = 0.02  # [m]
-    early_touchdown_window: float = 0.1  # [s]
-    early_touchdown_height: float = 0.005  # [m]
     weights: WholeBodyWeights | None = None
     locked_joints: tuple[str, ...] | None = None
     ankle_torque_scale: float | None = None
@@ -131,15 +123,7 @@ class MPCSettings:
     )
 
     def __post_init__(self) -> None:
-        for name in (
-            "horizon",
-            "knot_dt",
-            "replan_period",
-            "max_solve_time",
-            "touchdown_height",
-            "early_touchdown_window",
-            "early_touchdown_height",
-        ):
+        for name in ("horizon", "knot_dt", "replan_period", "max_solve_time", "touchdown_height"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and value > 0):
                 raise WBCError(f"MPC {name} must be > 0, got {value!r}")
@@ -182,7 +166,6 @@ class MPCStats:
     linearization_time: float = 0.0  # [s] part of it spent in calc_diff
     policy_time: float = 0.0  # [s] feedback evaluations between solves
     late_touchdowns: int = 0
-    early_touchdowns: int = 0
 
 
 class _Knot:
@@ -374,47 +357,17 @@ class MPC:
         self._sides = [st.contacts.sides for st in self._stages[:-1]]
 
     # -------------------------------------------------------------- internals
-    def _contact_set(self, sides: frozenset, sample, landed: dict | None = None) -> ContactSet:
-        """Contacts at the plan's sole positions; ``landed`` overrides them ({Side: (3,)})."""
+    def _contact_set(self, sides: frozenset, sample) -> ContactSet:
         key = sides
         cs = self._contacts_cache.get(key)
-        if cs is None or self.settings.dynamics.baumgarte_kp > 0 or landed:
+        if cs is None or self.settings.dynamics.baumgarte_kp > 0:
             placements = {}
             for side in (Side.LEFT, Side.RIGHT):
                 if side in sides:
-                    pos = landed[side] if landed and side in landed else sample.feet[side].position
-                    placements[side] = pin.SE3(np.eye(3), np.asarray(pos))
+                    placements[side] = pin.SE3(np.eye(3), np.asarray(sample.feet[side].position))
             cs = ContactSet(placements)
             self._contacts_cache[key] = cs
         return cs
-
-    def _early_touchdowns(self, t: float, sample) -> dict:
-        """{side: (planned landing time, foothold)} of the feet that landed early."""
-        s = self.settings
-        footsteps = getattr(self.plan, "footsteps", None)
-        if not footsteps:
-            return {}
-        data = self._data
-        ground = self.plan.ground_height
-        out = {}
-        for side in (Side.LEFT, Side.RIGHT):
-            if side in sample.contacts:
-                continue
-            # The last centimetre of a swing on time is no early touch-down.
-            if sample.feet[side].position[2] - ground < 2 * s.early_touchdown_height:
-                continue
-            landing = next((f for f in footsteps if f.side == side and f.t_start > t), None)
-            if landing is None or landing.t_start - t > s.early_touchdown_window:
-                continue
-            foot = self.robot.foot(side)
-            placement = data.oMf[foot.frame_id]
-            hx, hy = foot.half_extents
-            # Height of the sole's lowest corner: a toe or heel strike counts.
-            rz = placement.rotation[2]
-            lowest = placement.translation[2] - abs(rz[0]) * hx - abs(rz[1]) * hy
-            if lowest <= ground + s.early_touchdown_height:
-                out[side] = (landing.t_start, np.asarray(landing.position, dtype=float))
-        return out
 
     def _update_references(self, t: float, q: np.ndarray) -> None:
         s = self.settings
@@ -430,27 +383,18 @@ class MPC:
                 late.add(side)
         if late:
             self.stats.late_touchdowns += 1
-        # Early touch-down: a foot still swinging in the plan but already on the ground
-        # stands, on its planned foothold, until its planned landing.
-        early = self._early_touchdowns(t, sample0)
-        if early:
-            self.stats.early_touchdowns += 1
         for k, (knot, stage) in enumerate(
             zip([*self._knots, self._terminal], self._stages, strict=True)
         ):
-            tk = t + k * s.knot_dt
-            sample = self.plan.sample(tk)
+            sample = self.plan.sample(t + k * s.knot_dt)
             contacts = frozenset(sample.contacts)
             if late and k < 2:
                 contacts = contacts - late
-            landed = {side: pos for side, (t_land, pos) in early.items() if tk < t_land}
-            if landed:
-                contacts = contacts | frozenset(landed)
             if not contacts:  # never predict a flight phase: keep the planned stance foot
                 contacts = frozenset(sample.contacts) or frozenset({Side.LEFT, Side.RIGHT})
             swinging = frozenset(Side) - contacts
             knot.set_references(sample, swinging)
-            stage.set_contacts(self._contact_set(contacts, sample, landed))
+            stage.set_contacts(self._contact_set(contacts, sample))
 
     def _solve(self, us_init, warm, settings: SolverSettings) -> Result:
         stats = self.stats
