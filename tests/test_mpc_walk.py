@@ -58,27 +58,24 @@ def test_g1_walks_the_scenario_one_profile_at_half_a_metre_per_second():
 
 
 @pytest.mark.slow
-def test_talos_walks_the_same_profile_with_the_same_defaults():
+@pytest.mark.parametrize(
+    ("beta", "gamma", "min_planned"),
+    [
+        # The paper's robust weights: the plan walks at about 0.32 m/s.
+        (70.0, 30.0, 0.25),
+        # About 0.46 m/s. It used to fall at 8.9 s, after the stop, when the plan ended
+        # at rest with the CoM on the toe edge of the feet; the rest is now centred.
+        (0.0, 30.0, 0.42),
+    ],
+    ids=["robust-weights", "fast-plan-through-the-stop"],
+)
+def test_talos_walks_the_same_profile_with_the_same_defaults(beta, gamma, min_planned):
     # The second robot, 2.7 times heavier, with no setting changed: the MPC's torque and
-    # wrench weights are rescaled to its size (wbc.default_weights). Its plan walks at
-    # about 0.32 m/s.
-    robot, plan, episode = _episode(70.0, 30.0, 10.0, robot="talos")
+    # wrench weights are rescaled to its size (wbc.default_weights).
+    robot, plan, episode = _episode(beta, gamma, 10.0, robot="talos")
     assert not episode.fell, episode.summary()
     measured, planned = _walking_velocity(episode, plan)
-    assert planned > 0.25
-    assert measured == pytest.approx(planned, abs=0.05)
-    assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
-
-
-@pytest.mark.slow
-def test_talos_walks_a_fast_plan_through_the_stop():
-    # beta = 0, gamma = 30 plans about 0.46 m/s for Talos. It used to fall at 8.9 s,
-    # after the stop, when the plan ended at rest with the CoM on the toe edge of the
-    # feet; the plan's rest is now centred over them and the whole walk holds.
-    robot, plan, episode = _episode(0.0, 30.0, 10.0, robot="talos")
-    assert not episode.fell, episode.summary()
-    measured, planned = _walking_velocity(episode, plan)
-    assert planned > 0.42
+    assert planned > min_planned
     assert measured == pytest.approx(planned, abs=0.05)
     last_two = np.mean([f.position[:2] for f in plan.footsteps[-2:]], axis=0)
     assert np.linalg.norm(episode.com[-1, :2] - last_two) < 0.03  # stopped over its feet
