@@ -114,13 +114,14 @@ def test_slippery_ground_separates_a_fast_plan_from_a_low_friction_one():
 @pytest.mark.slow
 def test_a_zmp_margin_lets_more_pushes_be_survived():
     # The paper's push mechanism, counted over when the push lands in the gait cycle:
-    # 20 N sideways for 0.2 s at 4.5, 4.7, ..., 5.3 s. The beta = 70 plan (ZMP kept
-    # towards the sole centres) survives 4 of the 5, the beta = 0 plan (same gamma = 30;
-    # ZMP at the sole edges, 0.43 m/s) 1 of the 5; undisturbed, both walk (docs/DESIGN.md
-    # has the ten-timing counts).
+    # 20 N sideways for 0.2 s at ten times 4.5, 4.6, ..., 5.4 s. The beta = 70 plan (ZMP
+    # kept towards the sole centres) survives 6 of the 10, the beta = 0 plan (same
+    # gamma = 30; ZMP at the sole edges, 0.43 m/s) 2 of the 10; undisturbed, both walk.
+    # The bounds keep one push of margin on each side: a single outcome flipped by a
+    # numerical change elsewhere must not fail the test, a lost separation must.
     _, _, undisturbed = _episode(0.0, 30.0, 7.5)
     assert not undisturbed.fell, undisturbed.summary()
-    starts = (4.5, 4.7, 4.9, 5.1, 5.3)
+    starts = np.round(np.arange(4.5, 5.45, 0.1), 1)
     survived = {}
     for beta in (70.0, 0.0):
         survived[beta] = 0
@@ -128,4 +129,5 @@ def test_a_zmp_margin_lets_more_pushes_be_survived():
             push = [sim.Push(force=np.array([0.0, 20.0, 0.0]), start=start, duration=0.2)]
             _, _, episode = _episode(beta, 30.0, 7.5, push)
             survived[beta] += not episode.fell
-    assert survived[70.0] >= 4 and survived[0.0] <= 2, survived
+    print(f"survived of {len(starts)}: {survived}")
+    assert survived[70.0] >= 5 and survived[0.0] <= 3, survived
