@@ -326,7 +326,7 @@ def _loop(
                     kind = "worker-died"
                 else:  # one crash took them all; the solo retries tell which
                     kind = "pool-broken"
-                    message += f" (the pool broke under calls {', '.join(map(str, suspects))})"
+                    message = f"{pool_break(suspects)}: {message}"
                 _log.warning("call %d: %s (attempt %d): %s", it.call, kind, attempt, message)
                 store.log_event(it.call, attempt, kind, message)
 
@@ -335,6 +335,12 @@ def _loop(
         next_call += n
         batch += 1
     return bo.seconds, eval_seconds
+
+
+def pool_break(calls) -> str:
+    """The prefix naming one pool break in its ``pool-broken`` events (one per call it
+    took): the same for all of them, whatever each future's exception said."""
+    return f"the pool broke under calls {', '.join(map(str, calls))}"
 
 
 def _save_trace(run_dir: Path, call: int, evaluation: Evaluation) -> str | None:

@@ -70,9 +70,10 @@ def report_summary(result: OptimizeResult) -> dict[str, Any]:
 
 def _worker_deaths(events: list[dict[str, Any]]) -> int:
     """Worker processes lost: each own death, plus one per pool that broke under several
-    calls at once (their events share one message naming them all)."""
+    calls at once (their events share the `pool_break` prefix naming them all)."""
     own = sum(e["kind"] == "worker-died" for e in events)
-    return own + len({e["message"] for e in events if e["kind"] == "pool-broken"})
+    breaks = {e["message"].split(":", 1)[0] for e in events if e["kind"] == "pool-broken"}
+    return own + len(breaks)
 
 
 def write_report(run_dir: str | Path, *, replay: bool = True) -> dict[str, Any]:
