@@ -42,3 +42,26 @@ def test_warm_one_iteration_resolve_from_shift(ref):
     # The feedback policy at the nominal state gives the nominal torque.
     np.testing.assert_allclose(again.control(0, again.xs[0]), again.us[0], atol=1e-12)
     p.set_x0(ref.xs_init[0])
+
+
+def test_warm_start_linearized_during_its_rollout_equals_two_passes(ref):
+    """The warm-started solve linearizes each stage as its closed-loop rollout reaches
+    it; that must give the same iteration as rolling the same controls out open loop and
+    linearizing afterwards."""
+    p = ref.problem
+    res = wbc.solve(p, ref.xs_init, ref.us_init, wbc.SolverSettings(max_iterations=50))
+    p.set_x0(res.xs[1] + 1e-3 * np.linspace(-1, 1, p.nx))  # off the predicted state
+    try:
+        warm = wbc.shift(res)
+        rolled = wbc.solve(p, warm, settings=wbc.SolverSettings(max_iterations=0))
+        one = wbc.SolverSettings(max_iterations=1)
+        fused = wbc.solve(p, warm, settings=one)
+        two_pass = wbc.solve(p, None, rolled.us, one)
+    finally:
+        p.set_x0(ref.xs_init[0])
+    assert fused.iterations == two_pass.iterations == 1
+    assert fused.costs[0] == pytest.approx(two_pass.costs[0], rel=1e-12)
+    assert fused.cost == pytest.approx(two_pass.cost, rel=1e-12)
+    np.testing.assert_allclose(fused.K, two_pass.K, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(fused.xs, two_pass.xs, rtol=0, atol=1e-12)
+    assert fused.cost < fused.costs[0]

@@ -311,15 +311,20 @@ class MPC:
 
     # -------------------------------------------------------------- instrumentation
     def _wrap_linearization(self) -> None:
-        problem, stats = self.problem, self.stats
-        inner = problem.calc_diff
+        # Per stage: the solver linearizes some stages during its rollout, not only in
+        # `Problem.calc_diff`.
+        stats = self.stats
 
-        def timed(xs, us):
-            t0 = time.perf_counter()
-            inner(xs, us)
-            stats.linearization_time += time.perf_counter() - t0
+        def timed(inner):
+            def calc_diff(data, x, u):
+                t0 = time.perf_counter()
+                inner(data, x, u)
+                stats.linearization_time += time.perf_counter() - t0
 
-        problem.calc_diff = timed
+            return calc_diff
+
+        for stage in self._stages:
+            stage.calc_diff = timed(stage.calc_diff)
 
     # -------------------------------------------------------------- controller API
     def set_dt(self, dt: float) -> None:

@@ -318,18 +318,22 @@ def solve(
         ws.K[:] = gains
         ws.us[:] = us0
         ws.xs[:] = xs_init
-        cost = _forward(p, ws, 0.0)
+        # The stages are linearized as the rollout reaches them (calc_diff also gives
+        # the next state and the cost): the first iteration needs no second pass.
+        cost = _forward(p, ws, 0.0, linearize=s.max_iterations > 0)
         ws.xs[:], ws.us[:] = ws.xs_try, ws.us_try
+        linearized = s.max_iterations > 0 and np.isfinite(cost)
     else:
         np.clip(us0, ws.lo, ws.hi, out=ws.us)
         _, cost = p.rollout(ws.us, ws.xs)
+        linearized = False
 
     mu = s.reg_init
     costs = [cost]
     status = Status.MAX_ITERATIONS
     expected = np.inf
     iterations = 0
-    need_linearization = True
+    need_linearization = not linearized
     if not np.isfinite(cost):
         # The initial rollout diverged: there is no trajectory to linearize about.
         status = Status.NO_DESCENT
@@ -473,14 +477,19 @@ def _backward(
     return d1, d2
 
 
-def _forward(p: Problem, ws: _Workspace, alpha: float) -> float:
+def _forward(p: Problem, ws: _Workspace, alpha: float, linearize: bool = False) -> float:
     # A rejected trial may diverge (overflow, NaN): it is detected and discarded.
     with np.errstate(all="ignore"):
-        return _forward_unguarded(p, ws, alpha)
+        return _forward_unguarded(p, ws, alpha, linearize)
 
 
-def _forward_unguarded(p: Problem, ws: _Workspace, alpha: float) -> float:
-    """Roll out ``u = ū + α k + K (x ⊖ x̄)`` (clamped) into ws.xs_try, ws.us_try; return cost."""
+def _forward_unguarded(p: Problem, ws: _Workspace, alpha: float, linearize: bool) -> float:
+    """Roll out ``u = ū + α k + K (x ⊖ x̄)`` (clamped) into ws.xs_try, ws.us_try; return cost.
+
+    With ``linearize`` every stage is evaluated by ``calc_diff`` (same next state and
+    cost, plus the derivatives), so the stage data hold the linearization of the new
+    trajectory.
+    """
     xs, us, xt, ut = ws.xs, ws.us, ws.xs_try, ws.us_try
     dx = ws.dx
     diff = p.state.difference
@@ -495,8 +504,15 @@ def _forward_unguarded(p: Problem, ws: _Workspace, alpha: float) -> float:
             u += alpha * ws.k[t]
         if ws.bounded[t]:
             np.clip(u, ws.lo[t], ws.hi[t], out=u)
-        total += m.calc(d, xt[t], u)
+        if linearize:
+            m.calc_diff(d, xt[t], u)
+            total += d.cost
+        else:
+            total += m.calc(d, xt[t], u)
         if not np.isfinite(total):
             return np.inf
         xt[t + 1] = d.xnext
+    if linearize:
+        p.terminal.calc_diff(p.terminal_data, xt[p.horizon], None)
+        return total + p.terminal_data.cost
     return total + p.terminal.calc(p.terminal_data, xt[p.horizon], None)
