@@ -334,6 +334,7 @@ def solve(
     expected = np.inf
     iterations = 0
     need_linearization = not linearized
+    gains_stale = False  # an accepted step since the last backward pass
     if not np.isfinite(cost):
         # The initial rollout diverged: there is no trajectory to linearize about.
         status = Status.NO_DESCENT
@@ -346,6 +347,7 @@ def solve(
         if need_linearization:
             p.calc_diff(ws.xs, ws.us)
             need_linearization = False
+        gains_stale = False
         # Backward pass, raising μ until every Q_uu factorizes.
         while True:
             dv = _backward(p, ws, mu, s)
@@ -364,8 +366,14 @@ def solve(
             costs.append(cost)
             break
         accepted = False
-        for alpha in s.line_search:
-            new_cost = _forward(p, ws, alpha)
+        # When the trajectory will be linearized again (another iteration, or the final
+        # gain refresh), the first trial (the full step, nearly always accepted) is
+        # linearized as it is rolled out; if it is rejected, the old linearization has
+        # been overwritten and is redone before the next backward pass.
+        fuse = iterations < s.max_iterations or s.refresh_gains
+        for i, alpha in enumerate(s.line_search):
+            linearized = fuse and i == 0
+            new_cost = _forward(p, ws, alpha, linearize=linearized)
             exp_a = -(alpha * d1 + alpha * alpha * d2)
             if cost - new_cost >= s.accept_ratio * exp_a and np.isfinite(new_cost):
                 accepted = True
@@ -374,10 +382,12 @@ def solve(
             ws.xs, ws.xs_try = ws.xs_try, ws.xs
             ws.us, ws.us_try = ws.us_try, ws.us
             cost = new_cost
-            need_linearization = True
+            need_linearization = not linearized
+            gains_stale = True
             if alpha >= 0.5:
                 mu = max(mu / s.reg_factor, s.reg_min)
         else:
+            need_linearization = fuse
             mu = max(mu * s.reg_factor, s.reg_min if s.reg_min > 0 else 1e-9)
             if mu > s.reg_max:
                 status = Status.NO_DESCENT
@@ -386,8 +396,9 @@ def solve(
         costs.append(cost)
     # The gains must belong to the returned trajectory: if it moved since the last
     # backward pass (budget ran out after an accepted step), refresh them.
-    if need_linearization and iterations > 0 and s.refresh_gains:
-        p.calc_diff(ws.xs, ws.us)
+    if gains_stale and s.refresh_gains:
+        if need_linearization:
+            p.calc_diff(ws.xs, ws.us)
         dv = _backward(p, ws, mu, s)
         if dv is not None:
             expected = -(dv[0] + dv[1])
