@@ -60,10 +60,15 @@ class Kinematics:
         self.contact_sides: tuple = ()
         self._zero_a = np.zeros(model.nv)
         self.dvcom_dq = np.zeros((3, model.nv))
+        self._frame_velocity_jacobians: dict[int, np.ndarray] = {}
+        self._spare: list[np.ndarray] = []
 
     def compute(self, q: np.ndarray, v: np.ndarray, need: Need, diff: bool) -> None:
         m, d = self.model, self.data
         self.q, self.v, self.diff = q, v, diff
+        if self._frame_velocity_jacobians:
+            self._spare.extend(self._frame_velocity_jacobians.values())
+            self._frame_velocity_jacobians.clear()
         if diff and Need.VELOCITY_DERIVATIVES in need:
             pin.computeForwardKinematicsDerivatives(m, d, q, v, self._zero_a)
         elif Need.VELOCITY in need:
@@ -87,6 +92,30 @@ class Kinematics:
                 pin.computeJointJacobians(m, d)
             if Need.COM in need:
                 pin.jacobianCenterOfMass(m, d, True)
+
+    def frame_velocity_jacobian(self, frame_id: int) -> np.ndarray:
+        """``d ν_f / d(dq, dv)`` (6, 2 nv): derivative of a frame's spatial velocity at its
+        origin in world-aligned axes (linear, then angular), computed once per pass and
+        shared by the terms on that frame (needs `Need.VELOCITY_DERIVATIVES`)."""
+        J = self._frame_velocity_jacobians.get(frame_id)
+        if J is not None:
+            return J
+        J = self._spare.pop() if self._spare else np.zeros((6, 2 * self.nv))
+        # Pinocchio's LOCAL_WORLD_ALIGNED velocity derivative misses the rotation of the
+        # axes with q; rotate the LOCAL derivatives ourselves:
+        # ν_w = R ν_l  =>  dν_w = R dν_l - R [ν_l]× dθ,  dθ = J_l,ang dq
+        # (dν_l/dv is the LOCAL frame Jacobian J_l).
+        m, d, nv = self.model, self.data, self.nv
+        dl_dq, dl_dv = pin.getFrameVelocityDerivatives(m, d, frame_id, LOCAL)
+        R = d.oMf[frame_id].rotation
+        nu_l = pin.getFrameVelocity(m, d, frame_id, LOCAL)
+        Jang = dl_dv[3:]
+        J[:3, :nv] = R @ (dl_dq[:3] - pin.skew(nu_l.linear) @ Jang)
+        J[3:, :nv] = R @ (dl_dq[3:] - pin.skew(nu_l.angular) @ Jang)
+        J[:3, nv:] = R @ dl_dv[:3]
+        J[3:, nv:] = R @ Jang
+        self._frame_velocity_jacobians[frame_id] = J
+        return J
 
 
 # --------------------------------------------------------------------------- activations
@@ -407,24 +436,7 @@ class FrameVelocityResidual(Residual):
         np.subtract(vel[self.components], self.reference, out=r)
 
     def jacobian(self, kin, x, u, J):
-        # Pinocchio's LOCAL_WORLD_ALIGNED velocity derivative misses the rotation of the
-        # axes with q; rotate the LOCAL derivatives ourselves:
-        # ν_w = R ν_l  =>  dν_w = R dν_l - R [ν_l]× dθ,  dθ = J_l,ang dq.
-        m, d = kin.model, kin.data
-        dl_dq, dl_dv = pin.getFrameVelocityDerivatives(m, d, self.frame_id, LOCAL)
-        R = d.oMf[self.frame_id].rotation
-        nu_l = pin.getFrameVelocity(m, d, self.frame_id, LOCAL)
-        Jang = pin.getFrameJacobian(m, d, self.frame_id, LOCAL)[3:]
-        nv = kin.nv
-        tmp = self._tmp
-        tmp[:3, :nv] = R @ (dl_dq[:3] - pin.skew(nu_l.linear) @ Jang)
-        tmp[3:, :nv] = R @ (dl_dq[3:] - pin.skew(nu_l.angular) @ Jang)
-        tmp[:3, nv:] = R @ dl_dv[:3]
-        tmp[3:, nv:] = R @ dl_dv[3:]
-        J[:] = tmp[self.components]
-
-    def init_jacobian(self, J):
-        self._tmp = np.zeros((6, J.shape[1]))
+        np.take(kin.frame_velocity_jacobian(self.frame_id), self.components, axis=0, out=J)
 
 
 class RelativeOrientationResidual(Residual):
