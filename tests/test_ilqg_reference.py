@@ -65,3 +65,22 @@ def test_warm_start_linearized_during_its_rollout_equals_two_passes(ref):
     np.testing.assert_allclose(fused.K, two_pass.K, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(fused.xs, two_pass.xs, rtol=0, atol=1e-12)
     assert fused.cost < fused.costs[0]
+
+
+@pytest.mark.parametrize("iterations", [1, 2, 3])
+def test_refreshed_gains_belong_to_the_returned_trajectory(ref, iterations):
+    """With a budget that ends right after an accepted step, the gains are refreshed at the
+    returned trajectory (from the linearization done during the line search's rollout):
+    they must equal a backward pass run afresh there, at the same regularization."""
+    p = ref.problem
+    res = wbc.solve(p, ref.xs_init, ref.us_init, wbc.SolverSettings(max_iterations=iterations))
+    assert res.status is wbc.Status.MAX_ITERATIONS
+    mu = res.regularization
+    afresh = wbc.solve(
+        p,
+        None,
+        res.us,
+        wbc.SolverSettings(max_iterations=1, refresh_gains=False, reg_init=mu, reg_min=mu),
+    )
+    assert afresh.costs[0] == pytest.approx(res.cost, rel=1e-12)
+    np.testing.assert_allclose(res.K, afresh.K, rtol=1e-9, atol=1e-9 * np.abs(res.K).max())
