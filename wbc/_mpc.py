@@ -240,6 +240,8 @@ class MPC:
         )
         self.weights = weights = s.weights if s.weights is not None else default_weights(robot)
         self._contacts_cache: dict[frozenset, ContactSet] = {}
+        self._samples: dict[float, object] = {}  # plan samples by time (`_sample`)
+        self._samples_plan = plan
         both = ContactSet.at(robot, robot.q_standing, (Side.LEFT, Side.RIGHT))
         self._knots = [
             _Knot(dyn, weights, x_ref, posture_w, terminal=False) for _ in range(s.knots)
@@ -381,7 +383,10 @@ class MPC:
         # Late touch-down: a foot planned on the ground but still in the air at the
         # measured state swings on (towards its foothold) for the first knots.
         late = set()
-        sample0 = self.plan.sample(t)
+        samples = self._samples
+        for old in [tk for tk in samples if tk < t]:
+            del samples[old]
+        sample0 = self._sample(t)
         for side in sample0.contacts:
             fid = self.robot.foot(side).frame_id
             if data.oMf[fid].translation[2] > self.plan.ground_height + s.touchdown_height:
@@ -391,7 +396,7 @@ class MPC:
         for k, (knot, stage) in enumerate(
             zip([*self._knots, self._terminal], self._stages, strict=True)
         ):
-            sample = self.plan.sample(t + k * s.knot_dt)
+            sample = self._sample(t + k * s.knot_dt)
             contacts = frozenset(sample.contacts)
             if late and k < 2:
                 contacts = contacts - late
@@ -400,6 +405,17 @@ class MPC:
             swinging = frozenset(Side) - contacts
             knot.set_references(sample, swinging)
             stage.set_contacts(self._contact_set(contacts, sample))
+
+    def _sample(self, t: float):
+        """``plan.sample(t)``, remembered by the exact time: successive re-solves ask for
+        the same knot times (about nine in ten samples are repeats)."""
+        if self._samples_plan is not self.plan:  # a new plan was set: forget the old one
+            self._samples.clear()
+            self._samples_plan = self.plan
+        sample = self._samples.get(t)
+        if sample is None:
+            sample = self._samples[t] = self.plan.sample(t)
+        return sample
 
     def _solve(self, us_init, warm, settings: SolverSettings) -> Result:
         stats = self.stats
