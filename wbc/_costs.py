@@ -36,6 +36,11 @@ class Need(enum.Flag):
     FORCES = enum.auto()  #: contact forces and their derivatives
 
 
+#: Flat indices in a (6, 3) array of the entries of [v]x (rows 0-2) and [w]x (rows 3-5),
+#: in the order -z, y, z, -x, -y, x.
+_SKEW_ENTRIES = np.array([1, 2, 3, 5, 6, 7, 10, 11, 12, 14, 15, 16])
+
+
 class Kinematics:
     """The kinematics of one knot, computed by the stage for its residuals.
 
@@ -62,6 +67,9 @@ class Kinematics:
         self.dvcom_dq = np.zeros((3, model.nv))
         self._frame_velocity_jacobians: dict[int, np.ndarray] = {}
         self._spare: list[np.ndarray] = []
+        self._rotations: dict[int, np.ndarray] = {}
+        self._skews = np.zeros((6, 3))
+        self._angular_jacobians: dict[int, np.ndarray] = {}
 
     def compute(self, q: np.ndarray, v: np.ndarray, need: Need, diff: bool) -> None:
         m, d = self.model, self.data
@@ -69,6 +77,8 @@ class Kinematics:
         if self._frame_velocity_jacobians:
             self._spare.extend(self._frame_velocity_jacobians.values())
             self._frame_velocity_jacobians.clear()
+        self._rotations.clear()
+        self._angular_jacobians.clear()
         if diff and Need.VELOCITY_DERIVATIVES in need:
             pin.computeForwardKinematicsDerivatives(m, d, q, v, self._zero_a)
         elif Need.VELOCITY in need:
@@ -93,6 +103,21 @@ class Kinematics:
             if Need.COM in need:
                 pin.jacobianCenterOfMass(m, d, True)
 
+    def rotation(self, frame_id: int) -> np.ndarray:
+        """World rotation of a frame (3, 3), read once per pass (needs `Need.FRAMES`)."""
+        R = self._rotations.get(frame_id)
+        if R is None:
+            R = self._rotations[frame_id] = self.data.oMf[frame_id].rotation
+        return R
+
+    def angular_jacobian(self, frame_id: int) -> np.ndarray:
+        """Angular rows of a frame's LOCAL Jacobian (3, nv), once per pass (in ``diff``)."""
+        J = self._angular_jacobians.get(frame_id)
+        if J is None:
+            J = pin.getFrameJacobian(self.model, self.data, frame_id, LOCAL)[3:]
+            self._angular_jacobians[frame_id] = J
+        return J
+
     def frame_velocity_jacobian(self, frame_id: int) -> np.ndarray:
         """``d ν_f / d(dq, dv)`` (6, 2 nv): derivative of a frame's spatial velocity at its
         origin in world-aligned axes (linear, then angular), computed once per pass and
@@ -107,13 +132,16 @@ class Kinematics:
         # (dν_l/dv is the LOCAL frame Jacobian J_l).
         m, d, nv = self.model, self.data, self.nv
         dl_dq, dl_dv = pin.getFrameVelocityDerivatives(m, d, frame_id, LOCAL)
-        R = d.oMf[frame_id].rotation
-        nu_l = pin.getFrameVelocity(m, d, frame_id, LOCAL)
+        R = self.rotation(frame_id)
+        vx, vy, vz, wx, wy, wz = pin.getFrameVelocity(m, d, frame_id, LOCAL).vector.tolist()
+        S = self._skews  # [[v]x; [w]x], (6, 3): its zeros are never written
+        S.flat[_SKEW_ENTRIES] = (-vz, vy, vz, -vx, -vy, vx, -wz, wy, wz, -wx, -wy, wx)
         Jang = dl_dv[3:]
-        J[:3, :nv] = R @ (dl_dq[:3] - pin.skew(nu_l.linear) @ Jang)
-        J[3:, :nv] = R @ (dl_dq[3:] - pin.skew(nu_l.angular) @ Jang)
-        J[:3, nv:] = R @ dl_dv[:3]
-        J[3:, nv:] = R @ Jang
+        A = dl_dq - S @ Jang
+        np.matmul(R, A[:3], out=J[:3, :nv])
+        np.matmul(R, A[3:], out=J[3:, :nv])
+        np.matmul(R, dl_dv[:3], out=J[:3, nv:])
+        np.matmul(R, Jang, out=J[3:, nv:])
         self._frame_velocity_jacobians[frame_id] = J
         return J
 
@@ -449,16 +477,13 @@ class RelativeOrientationResidual(Residual):
         self.frame_a, self.frame_b = int(frame_a), int(frame_b)
 
     def calc(self, kin, x, u, r):
-        Ra = kin.data.oMf[self.frame_a].rotation
-        Rb = kin.data.oMf[self.frame_b].rotation
-        r[:] = pin.log3(Ra.T @ Rb)
+        self._R = R = kin.rotation(self.frame_a).T @ kin.rotation(self.frame_b)
+        r[:] = pin.log3(R)
 
     def jacobian(self, kin, x, u, J):
-        m, d = kin.model, kin.data
-        Ra = d.oMf[self.frame_a].rotation
-        R = Ra.T @ d.oMf[self.frame_b].rotation
-        Ja = pin.getFrameJacobian(m, d, self.frame_a, LOCAL)[3:]
-        Jb = pin.getFrameJacobian(m, d, self.frame_b, LOCAL)[3:]
+        R = self._R  # from calc, just before
+        Ja = kin.angular_jacobian(self.frame_a)
+        Jb = kin.angular_jacobian(self.frame_b)
         J[:] = pin.Jlog3(R) @ (Jb - R.T @ Ja)
 
 
@@ -474,11 +499,11 @@ class FrameVerticalResidual(Residual):
         self.frame_id = int(frame_id)
 
     def calc(self, kin, x, u, r):
-        r[:] = kin.data.oMf[self.frame_id].rotation[:2, 2]
+        r[:] = kin.rotation(self.frame_id)[:2, 2]
 
     def jacobian(self, kin, x, u, J):
-        R = kin.data.oMf[self.frame_id].rotation
-        Jw = pin.getFrameJacobian(kin.model, kin.data, self.frame_id, LOCAL)[3:]
+        R = kin.rotation(self.frame_id)
+        Jw = kin.angular_jacobian(self.frame_id)
         # d(R e_z) = R (ω × e_z) = -R [e_z]× ω
         J[:] = -(R[:2] @ self._SKEW_EZ) @ Jw
 

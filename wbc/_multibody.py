@@ -72,11 +72,14 @@ class ContactSet:
                 raise WBCError(f"contact side must be a robots.Side, got {side!r}")
             if not isinstance(M, pin.SE3):
                 raise WBCError(f"placement of the {side} sole must be a pin.SE3, got {type(M)}")
+        # Read at every stage evaluation: computed once.
+        sides = tuple(s for s in (Side.LEFT, Side.RIGHT) if s in self.placements)
+        object.__setattr__(self, "_sides", sides)
 
     @property
     def sides(self) -> tuple:
         """The sides in contact, left first."""
-        return tuple(s for s in (Side.LEFT, Side.RIGHT) if s in self.placements)
+        return self._sides
 
     @classmethod
     def at(cls, robot, q: np.ndarray, sides: Iterable) -> ContactSet:
@@ -116,6 +119,8 @@ class _ContactWorkspace:
             self.models.append(c)
         for c in self.models:
             self.datas.append(c.createData())
+        # The vector's elements, fetched once (iterating it wraps each element anew).
+        self.model_list = list(self.models)
         self.nc = 6 * len(sides)
         if sides:
             pin.initConstraintDynamics(m, self.data, self.models, self.datas)
@@ -152,7 +157,7 @@ class MultibodyDynamics:
     def _prepare(self, contacts: ContactSet) -> _ContactWorkspace:
         ws = self.workspace(contacts.sides)
         if self.settings.baumgarte_kp > 0:
-            for c, side in zip(ws.models, ws.sides, strict=True):
+            for c, side in zip(ws.model_list, ws.sides, strict=True):
                 c.joint2_placement = contacts.placements[side]
         return ws
 
