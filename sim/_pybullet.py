@@ -182,21 +182,46 @@ class PyBulletBackend(Backend):
         return q, v
 
     def contact_wrenches(self) -> dict[Side, FootContact]:
-        rows: dict[Side, list] = {side: [] for side in self._feet}
+        # Sums over a handful of points per foot, in plain floats (read every step): the
+        # same sums, in the same order, as `FootContact.from_points`.
+        sums: dict[Side, list] = {}
         foot_side = self._foot_side
         for c in self._contact_points():
             side = foot_side.get(c[3])
-            if side is not None:
-                # position on the robot, normal, normal force, two friction directions and forces
-                rows[side].append((*c[6], *c[7], c[9], c[10], *c[11], c[12], *c[13]))
+            if side is None:
+                continue
+            # position on the robot, normal, normal force, two friction directions and forces
+            (px, py, pz), (nx, ny, nz), fn = c[6], c[7], c[9]
+            f1, (ax, ay, az), f2, (bx, by, bz) = c[10], c[11], c[12], c[13]
+            fx = nx * fn + f1 * ax + f2 * bx
+            fy = ny * fn + f1 * ay + f2 * by
+            fz = nz * fn + f1 * az + f2 * bz
+            acc = sums.get(side)
+            if acc is None:
+                sums[side] = [1, fz, fx, fy, px * fz, py * fz, pz * fz]
+            else:
+                acc[0] += 1
+                acc[1] += fz
+                acc[2] += fx
+                acc[3] += fy
+                acc[4] += px * fz
+                acc[5] += py * fz
+                acc[6] += pz * fz
         out = {}
-        for side, lst in rows.items():
-            if not lst:
+        for side in self._feet:
+            acc = sums.get(side)
+            if acc is None:
                 out[side] = _NO_POINTS
                 continue
-            a = np.array(lst)
-            force = a[:, 3:6] * a[:, 6:7] + a[:, 7:8] * a[:, 8:11] + a[:, 11:12] * a[:, 12:15]
-            out[side] = FootContact.from_points(a[:, 0:3], force)
+            k, total, ftx, fty, cx, cy, cz = acc
+            ft = np.array([ftx, fty])
+            if total > 0.0:
+                out[side] = FootContact(normal_force=total, tangential_force=ft,
+                                        cop=np.array([cx / total, cy / total, cz / total]),
+                                        in_contact=True, n_points=k)
+            else:
+                out[side] = FootContact(normal_force=max(total, 0.0), tangential_force=ft,
+                                        cop=np.full(3, np.nan), in_contact=False, n_points=k)
         return out
 
     def non_foot_contact(self) -> bool:
