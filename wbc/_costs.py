@@ -610,6 +610,9 @@ class CostData:
                 self.J.append(self.J_dense[row : row + nr, sp])
                 self.rows.append(slice(row, row + nr))
                 row += nr
+        # Views of the stacked gradient and curvature rows of each stacked term.
+        self.g_rows = [None if rows is None else self.g_dense[rows] for rows in self.rows]
+        self.h_rows = [None if rows is None else self.h_dense[rows] for rows in self.rows]
         self.values = np.zeros(len(terms))
         for t, J in zip(terms, self.J, strict=True):
             t.residual.init_jacobian(J)
@@ -694,8 +697,8 @@ class CostModel:
             if rows is None:
                 t.residual.add_gauss_newton(J, g, h, c, Lz[sp], Lzz[sp, sp], w)
             else:
-                np.multiply(g, w, out=gd[rows])
-                np.multiply(h, w, out=hd[rows])
+                np.multiply(g, w, out=cd.g_rows[i])
+                np.multiply(h, w, out=cd.h_rows[i])
                 if c:
                     rank_one.append((w * c, g @ J, sp))
             cd.values[i] = t.weight * v

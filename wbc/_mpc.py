@@ -242,6 +242,7 @@ class MPC:
         self._contacts_cache: dict[frozenset, ContactSet] = {}
         self._samples: dict[float, object] = {}  # plan samples by time (`_sample`)
         self._samples_plan = plan
+        self._dxk, self._dxk_of, self._dxk_j = None, None, -1  # `_policy`'s knot difference
         both = ContactSet.at(robot, robot.q_standing, (Side.LEFT, Side.RIGHT))
         self._knots = [
             _Knot(dyn, weights, x_ref, posture_w, terminal=False) for _ in range(s.knots)
@@ -488,8 +489,12 @@ class MPC:
         tau_k = (t - self._t_solve) / s.knot_dt
         j = min(int(tau_k), r.horizon - 1)
         frac = min(max(tau_k - j, 0.0), 1.0)
-        # Nominal state between knots j and j + 1, on the manifold.
-        dxk = self.state.difference(r.xs[j], r.xs[j + 1])
+        # Nominal state between knots j and j + 1, on the manifold (their difference is
+        # the same for every simulator step in the interval).
+        if self._dxk_of is not r or self._dxk_j != j:
+            self._dxk = self.state.difference(r.xs[j], r.xs[j + 1])
+            self._dxk_of, self._dxk_j = r, j
+        dxk = self._dxk
         xi = self.state.integrate(r.xs[j], frac * dxk)
         dx = self.state.difference(xi, x)
         u = np.add(r.us[j], r.K[j] @ dx, out=self._u)
