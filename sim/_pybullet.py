@@ -214,14 +214,7 @@ class PyBulletBackend(Backend):
                 out[side] = _NO_POINTS
                 continue
             k, total, ftx, fty, cx, cy, cz = acc
-            ft = np.array([ftx, fty])
-            if total > 0.0:
-                out[side] = FootContact(normal_force=total, tangential_force=ft,
-                                        cop=np.array([cx / total, cy / total, cz / total]),
-                                        in_contact=True, n_points=k)
-            else:
-                out[side] = FootContact(normal_force=max(total, 0.0), tangential_force=ft,
-                                        cop=np.full(3, np.nan), in_contact=False, n_points=k)
+            out[side] = FootContact.from_sums(k, total, (ftx, fty), (cx, cy, cz))
         return out
 
     def non_foot_contact(self) -> bool:

@@ -120,16 +120,25 @@ class FootContact:
         if k == 0:
             return _NO_CONTACT
         fn = forces[:, 2]
-        total = float(fn.sum())
-        ft = forces[:, :2].sum(axis=0)
-        if total > 0.0:
+        return FootContact.from_sums(
+            k, float(fn.sum()), forces[:, :2].sum(axis=0), (points * fn[:, None]).sum(axis=0)
+        )
+
+    @staticmethod
+    def from_sums(
+        n_points: int, normal_force: float, tangential_force, moment_points
+    ) -> FootContact:
+        """The same from sums over ``n_points`` >= 1 points: the normal force Σ f_z, the
+        tangential force Σ (f_x, f_y) and Σ p f_z (3,)."""
+        ft = np.asarray(tangential_force, dtype=float)
+        if normal_force > 0.0:
             # On a plane, tangential forces exert no moment about horizontal axes:
             # the CoP is the normal-force-weighted mean of the points.
-            cop = (points * fn[:, None]).sum(axis=0) / total
-            return FootContact(normal_force=total, tangential_force=ft, cop=cop,
-                               in_contact=True, n_points=k)
-        return FootContact(normal_force=max(total, 0.0), tangential_force=ft,
-                           cop=np.full(3, np.nan), in_contact=False, n_points=k)
+            cop = np.asarray(moment_points, dtype=float) / normal_force
+            return FootContact(normal_force=normal_force, tangential_force=ft, cop=cop,
+                               in_contact=True, n_points=n_points)
+        return FootContact(normal_force=max(normal_force, 0.0), tangential_force=ft,
+                           cop=np.full(3, np.nan), in_contact=False, n_points=n_points)
 
 
 _NO_CONTACT = FootContact(

@@ -343,6 +343,11 @@ def pool_break(calls) -> str:
     return f"the pool broke under calls {', '.join(map(str, calls))}"
 
 
+def pool_break_of(message: str) -> str:
+    """The `pool_break` prefix of a ``pool-broken`` event's message (which break it was)."""
+    return message.split(": ", 1)[0]
+
+
 def _save_trace(run_dir: Path, call: int, evaluation: Evaluation) -> str | None:
     """Write the evaluation's trace atomically (before its row is committed)."""
     if not evaluation.trace:

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import TuneError
-from ._optimize import OptimizeResult, load_run, run_info
+from ._optimize import OptimizeResult, load_run, pool_break_of, run_info
 from ._store import Record
 
 __all__ = ["REPORT_DIR", "report_summary", "write_replay_html", "write_report"]
@@ -72,7 +72,7 @@ def _worker_deaths(events: list[dict[str, Any]]) -> int:
     """Worker processes lost: each own death, plus one per pool that broke under several
     calls at once (their events share the `pool_break` prefix naming them all)."""
     own = sum(e["kind"] == "worker-died" for e in events)
-    breaks = {e["message"].split(":", 1)[0] for e in events if e["kind"] == "pool-broken"}
+    breaks = {pool_break_of(e["message"]) for e in events if e["kind"] == "pool-broken"}
     return own + len(breaks)
 
 
