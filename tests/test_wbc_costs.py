@@ -213,3 +213,80 @@ def test_structured_gauss_newton_equals_generic(setup, activation):
         _add_gauss_newton(J, g, h, c, g2, H2, 0.7)
         np.testing.assert_allclose(g1, g2, atol=1e-12)
         np.testing.assert_allclose(H1, H2, atol=1e-10)
+
+
+def _term_by_term(costs, kin, x, u, nv, nu, scale):
+    """Reference for `CostModel.calc_diff`: each active term's own activation derivatives
+    on its full-width Jacobian, summed."""
+    nz = 2 * nv + nu
+    grad, hess, total = np.zeros(nz), np.zeros((nz, nz)), 0.0
+    for t in costs.terms:
+        if t.weight == 0:
+            continue
+        res = t.residual
+        sp = res.span(nv, nu)
+        J = np.zeros((res.nr, sp.stop - sp.start))
+        res.init_jacobian(J)
+        r = np.zeros(res.nr)
+        res.calc(kin, x, u, r)
+        res.jacobian(kin, x, u, J)
+        Jfull = np.zeros((res.nr, nz))
+        Jfull[:, sp] = J
+        total += t.weight * t.activation.derivatives(r, Jfull, grad, hess, scale * t.weight)
+    return total, grad, hess
+
+
+def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
+    """The stacked evaluation (activations applied per kind, frame-velocity derivatives
+    batched) gives the sum of the terms' own derivatives, also after terms are switched
+    off and on again (no stale rows)."""
+    from wbc._costs import Barrier, ContactWrenchResidual
+
+    robot, dyn, x, u, rng = setup
+    nv, nu = robot.nv, dyn.nu
+    activations = {
+        "com": SmoothAbs(0.1),
+        "foot_position": SmoothAbs(0.05, np.array([1.0, 2.0, 0.5])),
+        "com_velocity": Quadratic(np.array([1.0, 3.0, 0.2])),
+    }
+    terms = [
+        CostTerm(n, r, float(rng.uniform(0.5, 2.0)), activations.get(n, Quadratic()))
+        for n, r in _residuals(robot, dyn, rng).items()
+    ]
+    for f in robot.feet:
+        wrench = ContactWrenchResidual(f.side, 0.3, 0.5 * f.length, 0.5 * f.width)
+        terms.append(CostTerm(f"{f.side.value}_wrench", wrench, 5.0, Barrier()))
+    costs = CostModel(terms)
+    contacts = ContactSet.at(robot, robot.q_standing, [f.side for f in robot.feet])
+    stage = ContactStage(dyn, costs, contacts, dt=0.01)
+    data, d2 = stage.create_data(), stage.create_data()
+    weights = {t.name: t.weight for t in costs.terms}
+    off_sets = [(), ("foot_velocity", "foot_position", "left_wrench"), ("com", "torso_vertical")]
+    for off in [*off_sets, ()]:
+        for t in costs.terms:
+            t.weight = 0.0 if t.name in off else weights[t.name]
+        stage.calc_diff(data, x, u)
+        total, grad, hess = _term_by_term(costs, dyn.kinematics, x, u, nv, nu, stage.cost_scale)
+        assert data.cost == pytest.approx(stage.cost_scale * total, rel=1e-12), off
+        np.testing.assert_allclose(data.Lz, grad, rtol=1e-12, atol=1e-12 * np.abs(grad).max())
+        np.testing.assert_allclose(data.Lzz, hess, rtol=1e-12, atol=1e-12 * np.abs(hess).max())
+        assert stage.calc(d2, x, u) == pytest.approx(data.cost, rel=1e-12)
+        values = {t.name: v for t, v in zip(costs.terms, data.costs.values, strict=True)}
+        assert all(values[n] == 0.0 for n in off)
+        # The barrier is active: the random torques pull the soles off the ground.
+        assert sum(values[f"{f.side.value}_wrench"] for f in robot.feet) > 0
+
+
+def test_batched_frame_velocity_derivatives_equal_single_frame(setup):
+    robot, dyn, x, _, _ = setup
+    kin = dyn.kinematics
+    need = wbc.Need.VELOCITY | wbc.Need.FRAMES | wbc.Need.VELOCITY_DERIVATIVES
+    m = robot.model
+    frames = (m.getFrameId(robot.base_frame), m.getFrameId(robot.torso_frame),
+              *(f.frame_id for f in robot.feet))
+    kin.compute(x[: robot.nq], x[robot.nq :], need, True)
+    kin.frame_velocity_jacobians(frames)
+    batched = [kin.frame_velocity_jacobian(f).copy() for f in frames]
+    kin.compute(x[: robot.nq], x[robot.nq :], need, True)
+    for f, J in zip(frames, batched, strict=True):
+        np.testing.assert_allclose(kin.frame_velocity_jacobian(f), J, rtol=0, atol=1e-14)

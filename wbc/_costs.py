@@ -15,6 +15,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import enum
+import operator
 
 import numpy as np
 import pinocchio as pin
@@ -70,6 +71,8 @@ class Kinematics:
         self._rotations: dict[int, np.ndarray] = {}
         self._skews = np.zeros((6, 3))
         self._angular_jacobians: dict[int, np.ndarray] = {}
+        self._batched: dict[int, np.ndarray] = {}  # this pass's batched frame-velocity derivatives
+        self._batch_buffers: dict[tuple, tuple] = {}
 
     def compute(self, q: np.ndarray, v: np.ndarray, need: Need, diff: bool) -> None:
         m, d = self.model, self.data
@@ -79,6 +82,7 @@ class Kinematics:
             self._frame_velocity_jacobians.clear()
         self._rotations.clear()
         self._angular_jacobians.clear()
+        self._batched.clear()
         if diff and Need.VELOCITY_DERIVATIVES in need:
             pin.computeForwardKinematicsDerivatives(m, d, q, v, self._zero_a)
         elif Need.VELOCITY in need:
@@ -122,6 +126,9 @@ class Kinematics:
         """``d ν_f / d(dq, dv)`` (6, 2 nv): derivative of a frame's spatial velocity at its
         origin in world-aligned axes (linear, then angular), computed once per pass and
         shared by the terms on that frame (needs `Need.VELOCITY_DERIVATIVES`)."""
+        J = self._batched.get(frame_id)
+        if J is not None:
+            return J
         J = self._frame_velocity_jacobians.get(frame_id)
         if J is not None:
             return J
@@ -144,6 +151,34 @@ class Kinematics:
         np.matmul(R, Jang, out=J[3:, nv:])
         self._frame_velocity_jacobians[frame_id] = J
         return J
+
+    def frame_velocity_jacobians(self, frame_ids: tuple[int, ...]) -> None:
+        """`frame_velocity_jacobian` of several frames at once: the same operations on
+        stacked arrays, so the same numbers in a fraction of the NumPy calls. The results
+        are then returned by `frame_velocity_jacobian` for the rest of the pass."""
+        buffers = self._batch_buffers.get(frame_ids)
+        nv, n = self.nv, len(frame_ids)
+        if buffers is None:
+            skew = (18 * np.arange(n)[:, None] + _SKEW_ENTRIES[None, :]).ravel()
+            buffers = self._batch_buffers[frame_ids] = (
+                np.zeros((n, 6, nv)), np.zeros((n, 6, nv)), np.zeros((n, 3, 3)),
+                np.zeros((n, 6, 3)), np.zeros((n, 6, 2 * nv)), skew,
+            )
+        DQ, DV, Rs, S, J, skew = buffers
+        m, d = self.model, self.data
+        entries = []
+        for k, fid in enumerate(frame_ids):
+            DQ[k], DV[k] = pin.getFrameVelocityDerivatives(m, d, fid, LOCAL)
+            Rs[k] = self.rotation(fid)
+            vx, vy, vz, wx, wy, wz = pin.getFrameVelocity(m, d, fid, LOCAL).vector.tolist()
+            entries += (-vz, vy, vz, -vx, -vy, vx, -wz, wy, wz, -wx, -wy, wx)
+        S.flat[skew] = entries
+        A = DQ - S @ DV[:, 3:]
+        R = Rs[:, None]
+        np.matmul(R, A.reshape(n, 2, 3, nv), out=J[:, :, :nv].reshape(n, 2, 3, nv))
+        np.matmul(R, DV.reshape(n, 2, 3, nv), out=J[:, :, nv:].reshape(n, 2, 3, nv))
+        for k, fid in enumerate(frame_ids):
+            self._batched[fid] = J[k]
 
 
 # --------------------------------------------------------------------------- activations
@@ -260,6 +295,8 @@ class Residual(abc.ABC):
 
     nr: int
     need: Need = Need.NONE
+    #: Frames whose `Kinematics.frame_velocity_jacobian` the Jacobian reads (batched).
+    velocity_frames: tuple[int, ...] = ()
 
     def span(self, nv: int, nu: int) -> slice:
         """Columns of ``z`` the residual depends on (default: dq)."""
@@ -452,6 +489,7 @@ class FrameVelocityResidual(Residual):
 
     def __init__(self, frame_id: int, reference=None, components=(0, 1, 2)) -> None:
         self.frame_id = int(frame_id)
+        self.velocity_frames = (self.frame_id,)
         self.components = np.array(components, dtype=int)
         self.nr = len(self.components)
         self.reference = _vec(reference, self.nr, "frame velocity reference")
@@ -584,8 +622,9 @@ class CostData:
     """Residual and Jacobian buffers of one cost model at one knot.
 
     Terms whose residual has its own (structured) `Residual.add_gauss_newton` keep a
-    private Jacobian; all others are stacked into one (nr_dense, nz) matrix so that the
-    Gauss-Newton products are one matrix product per knot instead of one per term.
+    private residual and Jacobian; all others are stacked, in term order, into one
+    residual vector and one (nr_dense, nz) Jacobian so that the Gauss-Newton products are
+    one matrix product per knot instead of one per term.
     """
 
     def __init__(self, terms: list[CostTerm], nv: int, nu: int) -> None:
@@ -595,6 +634,7 @@ class CostData:
             type(t.residual).add_gauss_newton is not Residual.add_gauss_newton for t in terms
         ]
         n_dense = sum(t.residual.nr for t, st in zip(terms, self.structured, strict=True) if not st)
+        self.r_dense = np.zeros(n_dense)
         self.J_dense = np.zeros((n_dense, nz))
         self.g_dense = np.zeros(n_dense)
         self.h_dense = np.zeros(n_dense)
@@ -602,11 +642,12 @@ class CostData:
         row = 0
         for t, sp, st in zip(terms, self.spans, self.structured, strict=True):
             nr = t.residual.nr
-            self.r.append(np.zeros(nr))
             if st:
+                self.r.append(np.zeros(nr))
                 self.J.append(np.zeros((nr, sp.stop - sp.start)))
                 self.rows.append(None)
             else:
+                self.r.append(self.r_dense[row : row + nr])
                 self.J.append(self.J_dense[row : row + nr, sp])
                 self.rows.append(slice(row, row + nr))
                 row += nr
@@ -616,6 +657,110 @@ class CostData:
         self.values = np.zeros(len(terms))
         for t, J in zip(terms, self.J, strict=True):
             t.residual.init_jacobian(J)
+        self._plans: dict[tuple, _Plan] = {}
+        self._plan: _Plan | None = None  # the plan the stacked buffers are laid out for
+
+    def plan(self, terms: list[CostTerm], key: tuple) -> _Plan:
+        """The evaluation plan for the weights ``key`` = (scale, weight of each term)."""
+        plan = self._plans.get(key)
+        if plan is None:
+            if len(self._plans) > 64:  # weights changed freely: do not grow without bound
+                self._plans.clear()
+            plan = self._plans[key] = _Plan(self, terms, key)
+        return plan
+
+    def use(self, plan: _Plan) -> None:
+        """Lay the stacked buffers out for ``plan``: rows of inactive terms zero, constant
+        curvatures (quadratic activations) written once."""
+        if self._plan is plan:
+            return
+        self._plan = plan
+        self.g_dense[:] = 0.0
+        self.h_dense[:] = 0.0
+        self.J_dense[plan.inactive_rows] = 0.0
+        for group in plan.groups:
+            if group.h_const is not None:
+                self.h_dense[group.rows] = group.h_const
+
+
+class _Group:
+    """Active stacked terms that share one activation kind, evaluated in a few array
+    operations: their rows, per-row weights and the first row of each term."""
+
+    def __init__(self, kind, items, cd: CostData, scale: float) -> None:
+        self.kind = kind
+        rows, w_rows, act_w, starts, self.terms, self.weights = [], [], [], [], [], []
+        for i, t in items:
+            sl = cd.rows[i]
+            starts.append(len(rows))
+            rows.extend(range(sl.start, sl.stop))
+            w_rows.extend([scale * t.weight] * t.residual.nr)
+            a = t.activation.w
+            act_w.extend(np.ones(t.residual.nr) if a is None else a)
+            self.terms.append(i)
+            self.weights.append(0.5 * t.weight)
+        self.rows = np.array(rows, dtype=int)
+        self.w_rows = np.array(w_rows)  # scale * weight, per row
+        self.act_w = np.array(act_w, dtype=float)  # the activation's own weights, per row
+        self.unweighted = all(t.activation.w is None for _, t in items)
+        self.starts = np.array(starts, dtype=int)
+        self.terms = np.array(self.terms, dtype=int)
+        self.weights = np.array(self.weights)  # 0.5 * weight, per term
+        # Quadratic: a'' = w is constant, so its scaled curvature is written once.
+        self.h_const = None
+        if kind is Quadratic:
+            self.h_const = self.w_rows if self.unweighted else self.act_w * self.w_rows
+
+    def values(self, r: np.ndarray, cd: CostData) -> tuple[np.ndarray | None, float]:
+        """(the activations' derivative factors, the group's cost); fills ``cd.values``."""
+        if self.kind is Quadratic:
+            wr = r if self.unweighted else self.act_w * r
+            e = wr
+        else:  # Barrier: a = 0.5 Σ w max(r, 0)²
+            active = (r > 0).astype(float)
+            w = active if self.unweighted else self.act_w * active
+            e = wr = w * r
+            self._h = w
+        vals = np.add.reduceat(e * r, self.starts)
+        vals *= self.weights
+        cd.values[self.terms] = vals
+        return wr, float(vals.sum())
+
+
+class _Plan:
+    """How a `CostModel` evaluates one CostData for one set of weights.
+
+    Each active term's residual (and Jacobian) is computed by the term; the activations of
+    the stacked quadratic and barrier terms are then applied to all their rows at once.
+    Other activations (smooth-abs, user-defined) and structured residuals go term by term.
+    Same numbers as term by term, apart from the order in which the cost is summed.
+    """
+
+    def __init__(self, cd: CostData, terms: list[CostTerm], key: tuple) -> None:
+        scale = key[0]
+        self.active = [(i, t) for i, t in enumerate(terms) if t.weight != 0]
+        self.calls = [(i, t, t.residual, cd.r[i], cd.J[i]) for i, t in self.active]
+        self.inactive = np.array([i for i, t in enumerate(terms) if t.weight == 0], dtype=int)
+        inactive_rows = [
+            r for i in self.inactive if cd.rows[i] is not None
+            for r in range(cd.rows[i].start, cd.rows[i].stop)
+        ]
+        self.inactive_rows = np.array(inactive_rows, dtype=int)
+        by_kind: dict[type, list] = {Quadratic: [], Barrier: []}
+        self.one_by_one = []
+        for i, t in self.active:
+            kind = type(t.activation)
+            if cd.rows[i] is not None and kind in by_kind:
+                by_kind[kind].append((i, t))
+            else:
+                self.one_by_one.append(i)
+        self.batched = {i for items in by_kind.values() for i, _ in items}
+        frames = dict.fromkeys(f for _, t in self.active for f in t.residual.velocity_frames)
+        self.velocity_frames = tuple(frames) if len(frames) > 1 else ()
+        self.groups = [_Group(k, items, cd, scale) for k, items in by_kind.items() if items]
+
+
+_WEIGHT = operator.attrgetter("weight")
 
 
 class CostModel:
@@ -646,6 +791,9 @@ class CostModel:
     def __contains__(self, name: str) -> bool:
         return name in self._index
 
+    def _key(self, scale: float) -> tuple:
+        return (scale, *map(_WEIGHT, self.terms))
+
     @property
     def need(self) -> Need:
         """What the active terms (weight > 0) need computed (cached on the active set)."""
@@ -662,47 +810,60 @@ class CostModel:
         return CostData(self.terms, nv, nu)
 
     def calc(self, cd: CostData, kin: Kinematics, x, u) -> float:
+        plan = cd.plan(self.terms, self._key(1.0))
+        values = cd.values
+        values[plan.inactive] = 0.0
         total = 0.0
-        for i, t in enumerate(self.terms):
-            if t.weight == 0:
-                cd.values[i] = 0.0
-                continue
-            r = cd.r[i]
-            t.residual.calc(kin, x, u, r)
-            cd.values[i] = t.weight * t.activation.value(r)
-            total += cd.values[i]
+        batched = plan.batched
+        for i, t, res, r, _ in plan.calls:
+            res.calc(kin, x, u, r)
+            if i not in batched:
+                values[i] = t.weight * t.activation.value(r)
+                total += values[i]
+        rd = cd.r_dense
+        for group in plan.groups:
+            total += group.values(rd[group.rows], cd)[1]
         return total
 
     def calc_diff(
         self, cd: CostData, kin: Kinematics, x, u, Lz: np.ndarray, Lzz: np.ndarray, scale: float
     ) -> float:
         """Add ``scale *`` gradient and Gauss-Newton Hessian to ``Lz``, ``Lzz``; return the cost."""
+        plan = cd.plan(self.terms, self._key(scale))
+        cd.use(plan)
+        values = cd.values
+        values[plan.inactive] = 0.0
         total = 0.0
         gd, hd, Jd = cd.g_dense, cd.h_dense, cd.J_dense
+        batched = plan.batched
         rank_one = []
-        for i, t in enumerate(self.terms):
-            rows = cd.rows[i]
-            if t.weight == 0:
-                cd.values[i] = 0.0
-                if rows is not None:
-                    gd[rows] = 0.0
-                    hd[rows] = 0.0
-                    Jd[rows] = 0.0
+        if plan.velocity_frames:
+            kin.frame_velocity_jacobians(plan.velocity_frames)
+        for i, t, res, r, J in plan.calls:
+            res.calc(kin, x, u, r)
+            res.jacobian(kin, x, u, J)
+            if i in batched:
                 continue
-            r, J, sp = cd.r[i], cd.J[i], cd.spans[i]
-            t.residual.calc(kin, x, u, r)
-            t.residual.jacobian(kin, x, u, J)
             v, g, h, c = t.activation.local(r)
             w = scale * t.weight
+            rows = cd.rows[i]
             if rows is None:
-                t.residual.add_gauss_newton(J, g, h, c, Lz[sp], Lzz[sp, sp], w)
+                res.add_gauss_newton(J, g, h, c, Lz[cd.spans[i]], Lzz[cd.spans[i], cd.spans[i]], w)
             else:
                 np.multiply(g, w, out=cd.g_rows[i])
                 np.multiply(h, w, out=cd.h_rows[i])
                 if c:
-                    rank_one.append((w * c, g @ J, sp))
-            cd.values[i] = t.weight * v
-            total += cd.values[i]
+                    rank_one.append((w * c, g @ J, cd.spans[i]))
+            values[i] = t.weight * v
+            total += values[i]
+        rd = cd.r_dense
+        for group in plan.groups:
+            rows = group.rows
+            g, value = group.values(rd[rows], cd)
+            total += value
+            gd[rows] = g * group.w_rows
+            if group.h_const is None:
+                hd[rows] = group._h * group.w_rows
         if Jd.shape[0]:
             Lz += gd @ Jd
             Lzz += Jd.T @ (hd[:, None] * Jd)
