@@ -152,10 +152,10 @@ class Kinematics:
         self._frame_velocity_jacobians[frame_id] = J
         return J
 
-    def frame_velocity_jacobians(self, frame_ids: tuple[int, ...]) -> None:
-        """`frame_velocity_jacobian` of several frames at once: the same operations on
-        stacked arrays, so the same numbers in a fraction of the NumPy calls. The results
-        are then returned by `frame_velocity_jacobian` for the rest of the pass."""
+    def frame_velocity_jacobians(self, frame_ids: tuple[int, ...]) -> np.ndarray:
+        """`frame_velocity_jacobian` of several frames at once, stacked (n, 6, 2 nv): the
+        same operations on stacked arrays, so the same numbers in a fraction of the NumPy
+        calls. `frame_velocity_jacobian` returns them for the rest of the pass."""
         buffers = self._batch_buffers.get(frame_ids)
         nv, n = self.nv, len(frame_ids)
         if buffers is None:
@@ -179,6 +179,7 @@ class Kinematics:
         np.matmul(R, DV.reshape(n, 2, 3, nv), out=J[:, :, nv:].reshape(n, 2, 3, nv))
         for k, fid in enumerate(frame_ids):
             self._batched[fid] = J[k]
+        return J
 
 
 # --------------------------------------------------------------------------- activations
@@ -295,8 +296,6 @@ class Residual(abc.ABC):
 
     nr: int
     need: Need = Need.NONE
-    #: Frames whose `Kinematics.frame_velocity_jacobian` the Jacobian reads (batched).
-    velocity_frames: tuple[int, ...] = ()
 
     def span(self, nv: int, nu: int) -> slice:
         """Columns of ``z`` the residual depends on (default: dq)."""
@@ -489,7 +488,6 @@ class FrameVelocityResidual(Residual):
 
     def __init__(self, frame_id: int, reference=None, components=(0, 1, 2)) -> None:
         self.frame_id = int(frame_id)
-        self.velocity_frames = (self.frame_id,)
         self.components = np.array(components, dtype=int)
         self.nr = len(self.components)
         self.reference = _vec(reference, self.nr, "frame velocity reference")
@@ -503,6 +501,33 @@ class FrameVelocityResidual(Residual):
 
     def jacobian(self, kin, x, u, J):
         np.take(kin.frame_velocity_jacobian(self.frame_id), self.components, axis=0, out=J)
+
+
+class _FrameVelocityBatch:
+    """All the stacked `FrameVelocityResidual` terms of a cost model at once: each frame's
+    velocity and velocity derivative is read once, and the rows of every term are
+    gathered in one operation (the same numbers as term by term)."""
+
+    def __init__(self, residuals: list[FrameVelocityResidual], rows: np.ndarray, nv: int) -> None:
+        self.residuals = residuals
+        self.frames = tuple(dict.fromkeys(r.frame_id for r in residuals))
+        self.select = np.concatenate(
+            [6 * self.frames.index(r.frame_id) + r.components for r in residuals]
+        )
+        self.rows = rows
+        self.nv = nv
+        self._velocities = np.zeros((len(self.frames), 6))
+
+    def calc(self, kin: Kinematics, r_dense: np.ndarray) -> None:
+        m, d, V = kin.model, kin.data, self._velocities
+        for k, fid in enumerate(self.frames):
+            V[k] = pin.getFrameVelocity(m, d, fid, LWA).vector
+        refs = np.concatenate([r.reference for r in self.residuals])
+        r_dense[self.rows] = V.ravel()[self.select] - refs
+
+    def jacobian(self, kin: Kinematics, J_dense: np.ndarray) -> None:
+        J = kin.frame_velocity_jacobians(self.frames)
+        J_dense[self.rows, : 2 * self.nv] = J.reshape(-1, 2 * self.nv)[self.select]
 
 
 class RelativeOrientationResidual(Residual):
@@ -629,6 +654,7 @@ class CostData:
 
     def __init__(self, terms: list[CostTerm], nv: int, nu: int) -> None:
         nz = 2 * nv + nu
+        self.nv = nv
         self.spans = [t.residual.span(nv, nu) for t in terms]
         self.structured = [
             type(t.residual).add_gauss_newton is not Residual.add_gauss_newton for t in terms
@@ -730,33 +756,43 @@ class _Group:
 class _Plan:
     """How a `CostModel` evaluates one CostData for one set of weights.
 
-    Each active term's residual (and Jacobian) is computed by the term; the activations of
-    the stacked quadratic and barrier terms are then applied to all their rows at once.
-    Other activations (smooth-abs, user-defined) and structured residuals go term by term.
-    Same numbers as term by term, apart from the order in which the cost is summed.
+    The stacked `FrameVelocityResidual` terms are evaluated together (`_FrameVelocityBatch`),
+    every other active residual by its term. The activations of the stacked quadratic and
+    barrier terms are then applied to all their rows at once; other activations
+    (smooth-abs, user-defined) and structured residuals go term by term, in term order.
+    The same numbers as term by term, apart from the order in which the cost is summed.
     """
 
     def __init__(self, cd: CostData, terms: list[CostTerm], key: tuple) -> None:
         scale = key[0]
-        self.active = [(i, t) for i, t in enumerate(terms) if t.weight != 0]
-        self.calls = [(i, t, t.residual, cd.r[i], cd.J[i]) for i, t in self.active]
+        active = [(i, t) for i, t in enumerate(terms) if t.weight != 0]
         self.inactive = np.array([i for i, t in enumerate(terms) if t.weight == 0], dtype=int)
         inactive_rows = [
             r for i in self.inactive if cd.rows[i] is not None
             for r in range(cd.rows[i].start, cd.rows[i].stop)
         ]
         self.inactive_rows = np.array(inactive_rows, dtype=int)
+        velocity = [
+            (i, t) for i, t in active
+            if type(t.residual) is FrameVelocityResidual and cd.rows[i] is not None
+        ]
+        self.batches = []
+        if velocity:
+            rows = np.concatenate([np.r_[cd.rows[i]] for i, _ in velocity])
+            residuals = [t.residual for _, t in velocity]
+            self.batches.append(_FrameVelocityBatch(residuals, rows, cd.nv))
+        in_batch = {i for i, _ in velocity}
+        self.residual_calls = [
+            (t.residual, cd.r[i], cd.J[i]) for i, t in active if i not in in_batch
+        ]
         by_kind: dict[type, list] = {Quadratic: [], Barrier: []}
-        self.one_by_one = []
-        for i, t in self.active:
+        self.activation_calls = []
+        for i, t in active:
             kind = type(t.activation)
             if cd.rows[i] is not None and kind in by_kind:
                 by_kind[kind].append((i, t))
             else:
-                self.one_by_one.append(i)
-        self.batched = {i for items in by_kind.values() for i, _ in items}
-        frames = dict.fromkeys(f for _, t in self.active for f in t.residual.velocity_frames)
-        self.velocity_frames = tuple(frames) if len(frames) > 1 else ()
+                self.activation_calls.append((i, t, t.residual, cd.r[i], cd.J[i]))
         self.groups = [_Group(k, items, cd, scale) for k, items in by_kind.items() if items]
 
 
@@ -796,12 +832,12 @@ class CostModel:
 
     @property
     def need(self) -> Need:
-        """What the active terms (weight > 0) need computed (cached on the active set)."""
-        key = tuple(t.weight > 0 for t in self.terms)
+        """What the active terms (weight > 0) need computed (cached on the weights)."""
+        key = tuple(map(_WEIGHT, self.terms))
         if key != self._need_key:
             need = Need.NONE
-            for t, on in zip(self.terms, key, strict=True):
-                if on:
+            for t in self.terms:
+                if t.weight > 0:
                     need |= t.residual.need
             self._need, self._need_key = need, key
         return self._need
@@ -813,14 +849,15 @@ class CostModel:
         plan = cd.plan(self.terms, self._key(1.0))
         values = cd.values
         values[plan.inactive] = 0.0
-        total = 0.0
-        batched = plan.batched
-        for i, t, res, r, _ in plan.calls:
-            res.calc(kin, x, u, r)
-            if i not in batched:
-                values[i] = t.weight * t.activation.value(r)
-                total += values[i]
         rd = cd.r_dense
+        for batch in plan.batches:
+            batch.calc(kin, rd)
+        for res, r, _ in plan.residual_calls:
+            res.calc(kin, x, u, r)
+        total = 0.0
+        for i, t, _, r, _ in plan.activation_calls:
+            values[i] = t.weight * t.activation.value(r)
+            total += values[i]
         for group in plan.groups:
             total += group.values(rd[group.rows], cd)[1]
         return total
@@ -833,22 +870,22 @@ class CostModel:
         cd.use(plan)
         values = cd.values
         values[plan.inactive] = 0.0
-        total = 0.0
-        gd, hd, Jd = cd.g_dense, cd.h_dense, cd.J_dense
-        batched = plan.batched
-        rank_one = []
-        if plan.velocity_frames:
-            kin.frame_velocity_jacobians(plan.velocity_frames)
-        for i, t, res, r, J in plan.calls:
+        rd, gd, hd, Jd = cd.r_dense, cd.g_dense, cd.h_dense, cd.J_dense
+        for batch in plan.batches:
+            batch.calc(kin, rd)
+            batch.jacobian(kin, Jd)
+        for res, r, J in plan.residual_calls:
             res.calc(kin, x, u, r)
             res.jacobian(kin, x, u, J)
-            if i in batched:
-                continue
+        total = 0.0
+        rank_one = []
+        for i, t, res, r, J in plan.activation_calls:
             v, g, h, c = t.activation.local(r)
             w = scale * t.weight
             rows = cd.rows[i]
             if rows is None:
-                res.add_gauss_newton(J, g, h, c, Lz[cd.spans[i]], Lzz[cd.spans[i], cd.spans[i]], w)
+                sp = cd.spans[i]
+                res.add_gauss_newton(J, g, h, c, Lz[sp], Lzz[sp, sp], w)
             else:
                 np.multiply(g, w, out=cd.g_rows[i])
                 np.multiply(h, w, out=cd.h_rows[i])
@@ -856,7 +893,6 @@ class CostModel:
                     rank_one.append((w * c, g @ J, cd.spans[i]))
             values[i] = t.weight * v
             total += values[i]
-        rd = cd.r_dense
         for group in plan.groups:
             rows = group.rows
             g, value = group.values(rd[rows], cd)

@@ -25,7 +25,7 @@ import pinocchio as pin
 from ._errors import WBCError
 from ._multibody import ContactSet, ContactStage, DynamicsSettings, MultibodyDynamics
 from ._solver import Problem, Result, SolverSettings, Status, shift, solve
-from ._wholebody import WholeBodyWeights, set_references, whole_body_costs
+from ._wholebody import WholeBodyWeights, whole_body_costs
 
 try:
     from robots import Side
@@ -184,16 +184,22 @@ class _Knot:
         self._swing_weights = {
             side: [t.weight for t in terms] for side, terms in self._swing_terms.items()
         }
+        # The reference arrays, written in place at every re-solve (what `set_references`
+        # does, without its per-call checks: the plan's samples have the right shapes).
+        self._com_refs = [self.costs[n].residual.reference for n in ("com", "com_velocity")]
+        self._swing_refs = {
+            side: [t.residual.reference for t in terms] for side, terms in self._swing_terms.items()
+        }
 
     def set_references(self, sample, swinging: frozenset) -> None:
+        com, com_velocity = self._com_refs
+        com[:] = sample.com_position
+        com_velocity[:] = sample.com_velocity
         feet = sample.feet
-        set_references(
-            self.costs,
-            com=sample.com_position,
-            com_velocity=sample.com_velocity,
-            foot_positions={s: feet[s].position for s in swinging},
-            foot_velocities={s: feet[s].velocity for s in swinging},
-        )
+        for side in swinging:
+            position, velocity = self._swing_refs[side]
+            position[:] = feet[side].position
+            velocity[:] = feet[side].velocity
         for side, terms in self._swing_terms.items():
             on = side in swinging
             for term, w in zip(terms, self._swing_weights[side], strict=True):
@@ -366,14 +372,17 @@ class MPC:
 
     # -------------------------------------------------------------- internals
     def _contact_set(self, sides: frozenset, sample) -> ContactSet:
+        order = [side for side in (Side.LEFT, Side.RIGHT) if side in sides]
         key = sides
+        if self.settings.dynamics.baumgarte_kp > 0:  # the footholds matter too
+            key = (sides, *(tuple(sample.feet[side].position) for side in order))
         cs = self._contacts_cache.get(key)
-        if cs is None or self.settings.dynamics.baumgarte_kp > 0:
-            placements = {}
-            for side in (Side.LEFT, Side.RIGHT):
-                if side in sides:
-                    placements[side] = pin.SE3(np.eye(3), np.asarray(sample.feet[side].position))
-            cs = ContactSet(placements)
+        if cs is None:
+            cs = ContactSet({
+                side: pin.SE3(np.eye(3), np.asarray(sample.feet[side].position)) for side in order
+            })
+            if len(self._contacts_cache) > 256:  # footholds of steps long gone
+                self._contacts_cache.clear()
             self._contacts_cache[key] = cs
         return cs
 
