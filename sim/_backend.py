@@ -76,7 +76,8 @@ class Backend(abc.ABC):
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (self.robot.nu,):
             raise SimError(f"tau must have shape ({self.robot.nu},), got {tau.shape}")
-        np.clip(tau, self._lo, self._hi, out=self._tau)
+        np.maximum(tau, self._lo, out=self._tau)  # np.clip without its Python wrapper
+        np.minimum(self._tau, self._hi, out=self._tau)
         for push, frame_id, handle in self._pushes:
             if push.active(self.time):
                 self._apply_force(handle, np.asarray(push.force), self._frame_origin(frame_id))

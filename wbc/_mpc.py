@@ -309,14 +309,16 @@ class MPC:
         self._kp = np.minimum(s.locked_kp, kd**2 / (4 * m_jj) * 4)
         self._kd = kd
         self._fdata = fdata
+        self._locked_upper = np.array(full.effort_limit, dtype=float)[self._locked]
+        self._locked_lower = -self._locked_upper
         self._zero_v = np.zeros(full.nv)
         self._tau = np.zeros(full.nu)
 
     def _locked_torques(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         g = pin.computeGeneralizedGravity(self.full_robot.model, self._fdata, q)
         tau = g[self._lv] + self._kp * (self._q_lock - q[self._lq]) - self._kd * v[self._lv]
-        lim = self.full_robot.effort_limit[self._locked]
-        return np.clip(tau, -lim, lim)
+        np.maximum(tau, self._locked_lower, out=tau)
+        return np.minimum(tau, self._locked_upper, out=tau)
 
     # -------------------------------------------------------------- instrumentation
     def _wrap_linearization(self) -> None:
@@ -507,6 +509,7 @@ class MPC:
         xi = self.state.integrate(r.xs[j], frac * dxk)
         dx = self.state.difference(xi, x)
         u = np.add(r.us[j], r.K[j] @ dx, out=self._u)
-        np.clip(u, r.u_lower[j], r.u_upper[j], out=u)
+        np.maximum(u, r.u_lower[j], out=u)  # np.clip, without its Python wrapper
+        np.minimum(u, r.u_upper[j], out=u)
         self.stats.policy_time += time.perf_counter() - t0
         return u.copy()

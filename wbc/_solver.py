@@ -513,8 +513,9 @@ def _forward_unguarded(p: Problem, ws: _Workspace, alpha: float, linearize: bool
         u += us[t]
         if alpha:
             u += alpha * ws.k[t]
-        if ws.bounded[t]:
-            np.clip(u, ws.lo[t], ws.hi[t], out=u)
+        if ws.bounded[t]:  # np.clip, without its Python wrapper (same numbers)
+            np.maximum(u, ws.lo[t], out=u)
+            np.minimum(u, ws.hi[t], out=u)
         if linearize:
             m.calc_diff(d, xt[t], u)
             total += d.cost
