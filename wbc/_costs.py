@@ -710,8 +710,9 @@ class CostData:
 
 
 class _Group:
-    """Active stacked terms that share one activation kind, evaluated in a few array
-    operations: their rows, per-row weights and the first row of each term."""
+    """Active stacked terms that share one activation kind (`Quadratic` or `Barrier`),
+    evaluated in a few array operations: their rows, per-row weights and the first row
+    of each term."""
 
     def __init__(self, kind, items, cd: CostData, scale: float) -> None:
         self.kind = kind
@@ -737,20 +738,20 @@ class _Group:
         if kind is Quadratic:
             self.h_const = self.w_rows if self.unweighted else self.act_w * self.w_rows
 
-    def values(self, r: np.ndarray, cd: CostData) -> tuple[np.ndarray | None, float]:
-        """(the activations' derivative factors, the group's cost); fills ``cd.values``."""
+    def evaluate(self, r: np.ndarray, cd: CostData) -> tuple[np.ndarray, np.ndarray | None, float]:
+        """``(a'(r), a''(r) or None when constant, the group's cost)`` for the group's rows
+        ``r``; fills the terms' entries of ``cd.values``."""
+        h = None
         if self.kind is Quadratic:
-            wr = r if self.unweighted else self.act_w * r
-            e = wr
+            g = r if self.unweighted else self.act_w * r
         else:  # Barrier: a = 0.5 Σ w max(r, 0)²
             active = (r > 0).astype(float)
-            w = active if self.unweighted else self.act_w * active
-            e = wr = w * r
-            self._h = w
-        vals = np.add.reduceat(e * r, self.starts)
+            h = active if self.unweighted else self.act_w * active
+            g = h * r
+        vals = np.add.reduceat(g * r, self.starts)
         vals *= self.weights
         cd.values[self.terms] = vals
-        return wr, float(vals.sum())
+        return g, h, float(vals.sum())
 
 
 class _Plan:
@@ -800,7 +801,12 @@ _WEIGHT = operator.attrgetter("weight")
 
 
 class CostModel:
-    """A sum of named cost terms (names unique); ``costs["com"]`` gives a term."""
+    """A sum of named cost terms (names unique); ``costs["com"]`` gives a term.
+
+    Term weights and residual references may change between evaluations. A term's
+    activation is read into the evaluation plan of each set of weights: replace the term
+    rather than change an activation's parameters in place.
+    """
 
     def __init__(self, terms: list[CostTerm] | tuple[CostTerm, ...] = ()) -> None:
         self.terms: list[CostTerm] = []
@@ -859,7 +865,7 @@ class CostModel:
             values[i] = t.weight * t.activation.value(r)
             total += values[i]
         for group in plan.groups:
-            total += group.values(rd[group.rows], cd)[1]
+            total += group.evaluate(rd[group.rows], cd)[2]
         return total
 
     def calc_diff(
@@ -895,11 +901,11 @@ class CostModel:
             total += values[i]
         for group in plan.groups:
             rows = group.rows
-            g, value = group.values(rd[rows], cd)
+            g, h, value = group.evaluate(rd[rows], cd)
             total += value
             gd[rows] = g * group.w_rows
-            if group.h_const is None:
-                hd[rows] = group._h * group.w_rows
+            if h is not None:
+                hd[rows] = h * group.w_rows
         if Jd.shape[0]:
             Lz += gd @ Jd
             Lzz += Jd.T @ (hd[:, None] * Jd)
