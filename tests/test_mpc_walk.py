@@ -12,7 +12,9 @@ import wbc
 PROFILE = dict(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
 
 
-def _episode(beta: float, gamma: float, duration: float, pushes=(), friction=1.0, robot="g1"):
+def _episode(
+    beta: float, gamma: float, duration: float, pushes=(), friction=1.0, robot="g1", iterations=1
+):
     robot = robots.load(robot)
     plan = planner.plan(
         robot, planner.Gait(**PROFILE), planner.Weights.uniform(alpha=1.0, beta=beta, gamma=gamma)
@@ -20,7 +22,7 @@ def _episode(beta: float, gamma: float, duration: float, pushes=(), friction=1.0
     with sim.make_backend("pybullet", robot) as backend:
         episode = sim.run_episode(
             backend,
-            wbc.MPC(robot, plan),
+            wbc.MPC(robot, plan, wbc.MPCSettings(iterations=iterations)),
             duration=duration,
             pushes=pushes,
             friction=friction,
@@ -55,6 +57,21 @@ def test_g1_walks_the_scenario_one_profile_at_half_a_metre_per_second():
     assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
     assert episode.com[-1, 0] > 1.2  # it got somewhere: ~6 s of walking at ~0.29 m/s
     print(f"walked: mean vx {measured:.3f} m/s (plan {planned:.3f}), CoM error {com_error:.3f} m")
+
+
+@pytest.mark.slow
+def test_g1_walks_at_nearly_half_a_metre_per_second_with_two_iterations():
+    # The same profile with a plan that asks for nearly the full v_des: beta = 0 and a
+    # small RCoF weight (gamma = 5, a 0.47 m/s plan). With one iteration per re-solve it
+    # falls at 3.0 s, a second after the walk starts; with two it walks the 10 s. (gamma = 3, 0.48 m/s,
+    # walks too; gamma <= 2, 0.485 m/s and faster, falls.)
+    robot, plan, episode = _episode(0.0, 5.0, 10.0, iterations=2)
+    assert not episode.fell, episode.summary()
+    measured, planned = _walking_velocity(episode, plan)
+    assert planned > 0.45
+    assert measured == pytest.approx(planned, abs=0.03)
+    assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
+    print(f"walked: mean vx {measured:.3f} m/s (plan {planned:.3f})")
 
 
 @pytest.mark.slow
