@@ -63,8 +63,8 @@ def test_g1_walks_the_scenario_one_profile_at_half_a_metre_per_second():
 def test_g1_walks_at_nearly_half_a_metre_per_second_with_two_iterations():
     # The same profile with a plan that asks for nearly the full v_des: beta = 0 and a
     # small RCoF weight (gamma = 5, a 0.47 m/s plan). With one iteration per re-solve it
-    # falls at 3.0 s, a second after the walk starts; with two it walks the 10 s. (gamma = 3, 0.48 m/s,
-    # walks too; gamma <= 2, 0.485 m/s and faster, falls.)
+    # falls at 3.0 s, a second after the walk starts; with two it walks the 10 s.
+    # (gamma = 3, 0.48 m/s, walks too; gamma <= 2, 0.485 m/s and faster, falls.)
     robot, plan, episode = _episode(0.0, 5.0, 10.0, iterations=2)
     assert not episode.fell, episode.summary()
     measured, planned = _walking_velocity(episode, plan)
