@@ -66,23 +66,17 @@ class Kinematics:
         self.contact_sides: tuple = ()
         self._zero_a = np.zeros(model.nv)
         self.dvcom_dq = np.zeros((3, model.nv))
-        self._frame_velocity_jacobians: dict[int, np.ndarray] = {}
-        self._spare: list[np.ndarray] = []
         self._rotations: dict[int, np.ndarray] = {}
-        self._skews = np.zeros((6, 3))
         self._angular_jacobians: dict[int, np.ndarray] = {}
-        self._batched: dict[int, np.ndarray] = {}  # this pass's batched frame-velocity derivatives
+        self._velocity_jacobians: dict[int, np.ndarray] = {}  # this pass's, by frame
         self._batch_buffers: dict[tuple, tuple] = {}
 
     def compute(self, q: np.ndarray, v: np.ndarray, need: Need, diff: bool) -> None:
         m, d = self.model, self.data
         self.q, self.v, self.diff = q, v, diff
-        if self._frame_velocity_jacobians:
-            self._spare.extend(self._frame_velocity_jacobians.values())
-            self._frame_velocity_jacobians.clear()
         self._rotations.clear()
         self._angular_jacobians.clear()
-        self._batched.clear()
+        self._velocity_jacobians.clear()
         if diff and Need.VELOCITY_DERIVATIVES in need:
             pin.computeForwardKinematicsDerivatives(m, d, q, v, self._zero_a)
         elif Need.VELOCITY in need:
@@ -126,36 +120,19 @@ class Kinematics:
         """``d ν_f / d(dq, dv)`` (6, 2 nv): derivative of a frame's spatial velocity at its
         origin in world-aligned axes (linear, then angular), computed once per pass and
         shared by the terms on that frame (needs `Need.VELOCITY_DERIVATIVES`)."""
-        J = self._batched.get(frame_id)
-        if J is not None:
-            return J
-        J = self._frame_velocity_jacobians.get(frame_id)
-        if J is not None:
-            return J
-        J = self._spare.pop() if self._spare else np.zeros((6, 2 * self.nv))
-        # Pinocchio's LOCAL_WORLD_ALIGNED velocity derivative misses the rotation of the
-        # axes with q; rotate the LOCAL derivatives ourselves:
-        # ν_w = R ν_l  =>  dν_w = R dν_l - R [ν_l]× dθ,  dθ = J_l,ang dq
-        # (dν_l/dv is the LOCAL frame Jacobian J_l).
-        m, d, nv = self.model, self.data, self.nv
-        dl_dq, dl_dv = pin.getFrameVelocityDerivatives(m, d, frame_id, LOCAL)
-        R = self.rotation(frame_id)
-        vx, vy, vz, wx, wy, wz = pin.getFrameVelocity(m, d, frame_id, LOCAL).vector.tolist()
-        S = self._skews  # [[v]x; [w]x], (6, 3): its zeros are never written
-        S.flat[_SKEW_ENTRIES] = (-vz, vy, vz, -vx, -vy, vx, -wz, wy, wz, -wx, -wy, wx)
-        Jang = dl_dv[3:]
-        A = dl_dq - S @ Jang
-        np.matmul(R, A[:3], out=J[:3, :nv])
-        np.matmul(R, A[3:], out=J[3:, :nv])
-        np.matmul(R, dl_dv[:3], out=J[:3, nv:])
-        np.matmul(R, Jang, out=J[3:, nv:])
-        self._frame_velocity_jacobians[frame_id] = J
+        J = self._velocity_jacobians.get(frame_id)
+        if J is None:
+            J = self.frame_velocity_jacobians((frame_id,))[0]
         return J
 
     def frame_velocity_jacobians(self, frame_ids: tuple[int, ...]) -> np.ndarray:
         """`frame_velocity_jacobian` of several frames at once, stacked (n, 6, 2 nv): the
         same operations on stacked arrays, so the same numbers in a fraction of the NumPy
         calls. `frame_velocity_jacobian` returns them for the rest of the pass."""
+        # Pinocchio's LOCAL_WORLD_ALIGNED velocity derivative misses the rotation of the
+        # axes with q; rotate the LOCAL derivatives ourselves:
+        # ν_w = R ν_l  =>  dν_w = R dν_l - R [ν_l]× dθ,  dθ = J_l,ang dq
+        # (dν_l/dv is the LOCAL frame Jacobian J_l).
         buffers = self._batch_buffers.get(frame_ids)
         nv, n = self.nv, len(frame_ids)
         if buffers is None:
@@ -172,13 +149,13 @@ class Kinematics:
             Rs[k] = self.rotation(fid)
             vx, vy, vz, wx, wy, wz = pin.getFrameVelocity(m, d, fid, LOCAL).vector.tolist()
             entries += (-vz, vy, vz, -vx, -vy, vx, -wz, wy, wz, -wx, -wy, wx)
-        S.flat[skew] = entries
+        S.flat[skew] = entries  # [[v]x; [w]x] per frame; their zeros are never written
         A = DQ - S @ DV[:, 3:]
         R = Rs[:, None]
         np.matmul(R, A.reshape(n, 2, 3, nv), out=J[:, :, :nv].reshape(n, 2, 3, nv))
         np.matmul(R, DV.reshape(n, 2, 3, nv), out=J[:, :, nv:].reshape(n, 2, 3, nv))
         for k, fid in enumerate(frame_ids):
-            self._batched[fid] = J[k]
+            self._velocity_jacobians[fid] = J[k]
         return J
 
 
