@@ -237,9 +237,9 @@ def _term_by_term(costs, kin, x, u, nv, nu, scale):
 
 
 def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
-    """The stacked evaluation (activations applied per kind, frame-velocity derivatives
-    batched) gives the sum of the terms' own derivatives, also after terms are switched
-    off and on again (no stale rows)."""
+    """The stacked evaluation (the compiled frame terms and activation kernels) gives the
+    sum of the terms' own derivatives, also after terms are switched off and on again
+    (no stale rows)."""
     from wbc._costs import Barrier, ContactWrenchResidual
 
     robot, dyn, x, u, rng = setup
@@ -290,3 +290,30 @@ def test_batched_frame_velocity_derivatives_equal_single_frame(setup):
     kin.compute(x[: robot.nq], x[robot.nq :], need, True)
     for f, J in zip(frames, batched, strict=True):
         np.testing.assert_allclose(kin.frame_velocity_jacobian(f), J, rtol=0, atol=1e-14)
+
+
+def _rotation(axis, angle):
+    import pinocchio as pin
+
+    axis = np.asarray(axis, dtype=float)
+    return pin.exp3(angle * axis / np.linalg.norm(axis))
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-7, 3e-5, 0.3, 2.0, np.pi - 2e-3, np.pi - 1e-6])
+def test_compiled_log3_and_jlog3_equal_pinocchio(angle):
+    """The compiled log3 / Jlog3 of the relative-orientation terms, in every branch
+    (small angle, general, near pi)."""
+    import pinocchio as pin
+
+    from wbc import _kernels
+
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        R = _rotation(rng.standard_normal(3), angle)
+        w, Jl = np.zeros(3), np.zeros((3, 3))
+        theta = _kernels.log3(R, w)
+        assert theta == pytest.approx(np.linalg.norm(pin.log3(R)), abs=1e-9)
+        np.testing.assert_allclose(w, pin.log3(R), rtol=0, atol=1e-9 if angle > 3 else 1e-12)
+        if angle < 3:  # Jlog3 is singular at pi
+            _kernels.jlog3(theta, w, Jl)
+            np.testing.assert_allclose(Jl, pin.Jlog3(R), rtol=0, atol=1e-9)

@@ -20,6 +20,7 @@ import operator
 import numpy as np
 import pinocchio as pin
 
+from . import _kernels
 from ._errors import WBCError
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -480,31 +481,81 @@ class FrameVelocityResidual(Residual):
         np.take(kin.frame_velocity_jacobian(self.frame_id), self.components, axis=0, out=J)
 
 
-class _FrameVelocityBatch:
-    """All the stacked `FrameVelocityResidual` terms of a cost model at once: each frame's
-    velocity and velocity derivative is read once, and the rows of every term are
-    gathered in one operation (the same numbers as term by term)."""
+class _FrameBatch:
+    """The stacked frame terms of a cost model (`FrameVelocityResidual`,
+    `RelativeOrientationResidual`, `FrameVerticalResidual`, `FramePositionResidual`) at
+    once: each frame's placement, LOCAL velocity and its derivatives (or LOCAL Jacobian)
+    are read from Pinocchio once, and one compiled call (`wbc._kernels.frame_terms`)
+    writes every term's rows of the stacked residual and Jacobian."""
 
-    def __init__(self, residuals: list[FrameVelocityResidual], rows: np.ndarray, nv: int) -> None:
-        self.residuals = residuals
-        self.frames = tuple(dict.fromkeys(r.frame_id for r in residuals))
-        self.select = np.concatenate(
-            [6 * self.frames.index(r.frame_id) + r.components for r in residuals]
+    def __init__(self, residuals: list[Residual], rows: list[int], nv: int) -> None:
+        frames: dict[int, bool] = {}  # frame -> needs the velocity derivatives
+        for res in residuals:
+            velocity = type(res) is FrameVelocityResidual
+            for fid in self._frames_of(res):
+                frames[fid] = frames.get(fid, False) or velocity
+        self.frames = tuple(frames)
+        self.velocity_frames = tuple(
+            (k, fid) for k, fid in enumerate(self.frames) if frames[fid]
         )
-        self.rows = rows
-        self.nv = nv
-        self._velocities = np.zeros((len(self.frames), 6))
+        self.jacobian_frames = tuple(
+            (k, fid) for k, fid in enumerate(self.frames) if not frames[fid]
+        )
+        index = {fid: k for k, fid in enumerate(self.frames)}
+        code, fa, fb, comp0, comp1, comps, ref0 = [], [], [], [], [], [], []
+        self.referenced = []
+        n_refs = 0
+        for res in residuals:
+            code.append(_FRAME_CODES[type(res)])
+            ids = self._frames_of(res)
+            fa.append(index[ids[0]])
+            fb.append(index[ids[-1]])
+            sel = getattr(res, "components", getattr(res, "axes", np.zeros(0, dtype=int)))
+            comp0.append(len(comps))
+            comps.extend(int(c) for c in sel)
+            comp1.append(len(comps))
+            ref0.append(n_refs)
+            if hasattr(res, "reference"):
+                self.referenced.append(res)
+                n_refs += res.nr
+        n = len(self.frames)
+        self.R, self.p, self.vl = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 6))
+        self.DQ, self.DV = np.zeros((n, 6, nv)), np.zeros((n, 6, nv))
+        self.refs = np.zeros(n_refs)
+        i64 = np.int64
+        self.layout = (
+            np.array(code, dtype=i64), np.array(fa, dtype=i64), np.array(fb, dtype=i64),
+            np.array(rows, dtype=i64), np.array(comp0, dtype=i64), np.array(comp1, dtype=i64),
+            np.array(comps, dtype=i64),
+        )
+        self.ref0 = np.array(ref0, dtype=i64)
 
-    def calc(self, kin: Kinematics, r_dense: np.ndarray) -> None:
-        m, d, V = kin.model, kin.data, self._velocities
+    @staticmethod
+    def _frames_of(res) -> tuple[int, ...]:
+        if type(res) is RelativeOrientationResidual:
+            return (res.frame_a, res.frame_b)
+        return (res.frame_id,)
+
+    def evaluate(self, kin: Kinematics, r_dense: np.ndarray, J_dense: np.ndarray, diff: bool):
+        m, d = kin.model, kin.data
+        R, p, vl = self.R, self.p, self.vl
         for k, fid in enumerate(self.frames):
-            V[k] = pin.getFrameVelocity(m, d, fid, LWA).vector
-        refs = np.concatenate([r.reference for r in self.residuals])
-        r_dense[self.rows] = V.ravel()[self.select] - refs
-
-    def jacobian(self, kin: Kinematics, J_dense: np.ndarray) -> None:
-        J = kin.frame_velocity_jacobians(self.frames)
-        J_dense[self.rows, : 2 * self.nv] = J.reshape(-1, 2 * self.nv)[self.select]
+            M = d.oMf[fid]
+            R[k] = M.rotation
+            p[k] = M.translation
+        for k, fid in self.velocity_frames:
+            vl[k] = pin.getFrameVelocity(m, d, fid, LOCAL).vector
+            if diff:
+                self.DQ[k], self.DV[k] = pin.getFrameVelocityDerivatives(m, d, fid, LOCAL)
+        if diff:
+            for k, fid in self.jacobian_frames:
+                self.DV[k] = pin.getFrameJacobian(m, d, fid, LOCAL)
+        if self.referenced:
+            np.concatenate([res.reference for res in self.referenced], out=self.refs)
+        _kernels.frame_terms(
+            R, p, vl, self.DQ, self.DV, *self.layout, self.refs, self.ref0, diff,
+            r_dense, J_dense,
+        )
 
 
 class RelativeOrientationResidual(Residual):
@@ -603,6 +654,15 @@ class ContactWrenchResidual(Residual):
             np.matmul(self.A, kin.dforces[rows], out=J)
 
 
+#: The residuals `_FrameBatch` evaluates (exactly these types), by their kernel code.
+_FRAME_CODES = {
+    FrameVelocityResidual: _kernels.FRAME_VELOCITY,
+    RelativeOrientationResidual: _kernels.RELATIVE_ORIENTATION,
+    FrameVerticalResidual: _kernels.FRAME_VERTICAL,
+    FramePositionResidual: _kernels.FRAME_POSITION,
+}
+
+
 # --------------------------------------------------------------------------- terms and sums
 
 
@@ -624,9 +684,10 @@ class CostData:
     """Residual and Jacobian buffers of one cost model at one knot.
 
     Terms whose residual has its own (structured) `Residual.add_gauss_newton` keep a
-    private residual and Jacobian; all others are stacked, in term order, into one
-    residual vector and one (nr_dense, nz) Jacobian so that the Gauss-Newton products are
-    one matrix product per knot instead of one per term.
+    private Jacobian; all others are stacked, in term order, into one residual vector
+    ``r_dense`` and one (nr_dense, nz) Jacobian ``J_dense``. The residuals of terms with
+    an identity Jacobian (`ControlResidual`, `JointVelocityResidual`) are stacked into
+    ``r_ident``. Each stacked term's ``r[i]`` and ``J[i]`` are views of these.
     """
 
     def __init__(self, terms: list[CostTerm], nv: int, nu: int) -> None:
@@ -636,153 +697,121 @@ class CostData:
         self.structured = [
             type(t.residual).add_gauss_newton is not Residual.add_gauss_newton for t in terms
         ]
+        identity = [isinstance(t.residual, _IdentityJacobian) for t in terms]
         n_dense = sum(t.residual.nr for t, st in zip(terms, self.structured, strict=True) if not st)
+        n_ident = sum(t.residual.nr for t, i in zip(terms, identity, strict=True) if i)
         self.r_dense = np.zeros(n_dense)
         self.J_dense = np.zeros((n_dense, nz))
-        self.g_dense = np.zeros(n_dense)
-        self.h_dense = np.zeros(n_dense)
-        self.r, self.J, self.rows = [], [], []
-        row = 0
-        for t, sp, st in zip(terms, self.spans, self.structured, strict=True):
+        self.r_ident = np.zeros(n_ident)
+        self.r, self.J, self.rows, self.ident_rows = [], [], [], []
+        row = row_i = 0
+        for t, sp, st, ident in zip(terms, self.spans, self.structured, identity, strict=True):
             nr = t.residual.nr
             if st:
-                self.r.append(np.zeros(nr))
+                if ident:
+                    self.r.append(self.r_ident[row_i : row_i + nr])
+                    self.ident_rows.append(slice(row_i, row_i + nr))
+                    row_i += nr
+                else:
+                    self.r.append(np.zeros(nr))
+                    self.ident_rows.append(None)
                 self.J.append(np.zeros((nr, sp.stop - sp.start)))
                 self.rows.append(None)
             else:
                 self.r.append(self.r_dense[row : row + nr])
                 self.J.append(self.J_dense[row : row + nr, sp])
                 self.rows.append(slice(row, row + nr))
+                self.ident_rows.append(None)
                 row += nr
-        # Views of the stacked gradient and curvature rows of each stacked term.
-        self.g_rows = [None if rows is None else self.g_dense[rows] for rows in self.rows]
-        self.h_rows = [None if rows is None else self.h_dense[rows] for rows in self.rows]
         self.values = np.zeros(len(terms))
         for t, J in zip(terms, self.J, strict=True):
             t.residual.init_jacobian(J)
+        # Scratch of the compiled kernel: one term's activation gradient, the upper
+        # triangle of the Gauss-Newton Hessian.
+        self.g = np.zeros(max([t.residual.nr for t in terms], default=0))
+        self.H = np.zeros((nz, nz))
         self._plans: dict[tuple, _Plan] = {}
-        self._plan: _Plan | None = None  # the plan the stacked buffers are laid out for
 
     def plan(self, terms: list[CostTerm], key: tuple) -> _Plan:
-        """The evaluation plan for the weights ``key`` = (scale, weight of each term)."""
+        """The evaluation plan for the weights ``key`` (the weight of each term)."""
         plan = self._plans.get(key)
         if plan is None:
             if len(self._plans) > 64:  # weights changed freely: do not grow without bound
                 self._plans.clear()
-            plan = self._plans[key] = _Plan(self, terms, key)
+            plan = self._plans[key] = _Plan(self, terms)
         return plan
 
-    def use(self, plan: _Plan) -> None:
-        """Lay the stacked buffers out for ``plan``: rows of inactive terms zero, constant
-        curvatures (quadratic activations) written once."""
-        if self._plan is plan:
-            return
-        self._plan = plan
-        self.g_dense[:] = 0.0
-        self.h_dense[:] = 0.0
-        self.J_dense[plan.inactive_rows] = 0.0
-        for group in plan.groups:
-            if group.h_const is not None:
-                self.h_dense[group.rows] = group.h_const
 
-
-class _Group:
-    """Active stacked terms that share one activation kind (`Quadratic` or `Barrier`),
-    evaluated in a few array operations: their rows, per-row weights and the first row
-    of each term."""
-
-    def __init__(self, kind, items, cd: CostData, scale: float) -> None:
-        self.kind = kind
-        rows, w_rows, act_w, starts, self.terms, self.weights = [], [], [], [], [], []
-        for i, t in items:
-            sl = cd.rows[i]
-            starts.append(len(rows))
-            rows.extend(range(sl.start, sl.stop))
-            w_rows.extend([scale * t.weight] * t.residual.nr)
-            a = t.activation.w
-            act_w.extend(np.ones(t.residual.nr) if a is None else a)
-            self.terms.append(i)
-            self.weights.append(0.5 * t.weight)
-        self.rows = np.array(rows, dtype=int)
-        self.w_rows = np.array(w_rows)  # scale * weight, per row
-        self.act_w = np.array(act_w, dtype=float)  # the activation's own weights, per row
-        self.unweighted = all(t.activation.w is None for _, t in items)
-        self.starts = np.array(starts, dtype=int)
-        self.terms = np.array(self.terms, dtype=int)
-        self.weights = np.array(self.weights)  # 0.5 * weight, per term
-        # Quadratic: a'' = w is constant, so its scaled curvature is written once.
-        self.h_const = None
-        if kind is Quadratic:
-            self.h_const = self.w_rows if self.unweighted else self.act_w * self.w_rows
-
-    def evaluate(self, r: np.ndarray, cd: CostData) -> tuple[np.ndarray, np.ndarray | None, float]:
-        """``(a'(r), a''(r) or None when constant, the group's cost)`` for the group's rows
-        ``r``; fills the terms' entries of ``cd.values``."""
-        h = None
-        if self.kind is Quadratic:
-            g = r if self.unweighted else self.act_w * r
-        else:  # Barrier: a = 0.5 Σ w max(r, 0)²
-            active = (r > 0).astype(float)
-            h = active if self.unweighted else self.act_w * active
-            g = h * r
-        vals = np.add.reduceat(g * r, self.starts)
-        vals *= self.weights
-        cd.values[self.terms] = vals
-        return g, h, float(vals.sum())
+#: Activations the compiled kernel evaluates, by its code for them.
+_KERNEL_KINDS = {
+    Quadratic: _kernels.QUADRATIC,
+    Barrier: _kernels.BARRIER,
+    SmoothAbs: _kernels.SMOOTH_ABS,
+}
 
 
 class _Plan:
     """How a `CostModel` evaluates one CostData for one set of weights.
 
-    The stacked `FrameVelocityResidual` terms are evaluated together (`_FrameVelocityBatch`),
-    every other active residual by its term. The activations of the stacked quadratic and
-    barrier terms are then applied to all their rows at once; other activations
-    (smooth-abs, user-defined) and structured residuals go term by term, in term order.
-    The same numbers as term by term, apart from the order in which the cost is summed.
+    The stacked frame terms are evaluated together (`_FrameBatch`), every other active
+    residual by its term. The activations and Gauss-Newton products
+    of the stacked and identity-Jacobian terms with a quadratic, barrier or smooth-abs
+    activation go to one compiled call (`wbc._kernels.accumulate`), with their layout
+    (rows, column spans, weights) in the arrays made here; other activations
+    (user-defined) and structured residuals go term by term, in term order.
     """
 
-    def __init__(self, cd: CostData, terms: list[CostTerm], key: tuple) -> None:
-        scale = key[0]
+    def __init__(self, cd: CostData, terms: list[CostTerm]) -> None:
         active = [(i, t) for i, t in enumerate(terms) if t.weight != 0]
         self.inactive = np.array([i for i, t in enumerate(terms) if t.weight == 0], dtype=int)
-        inactive_rows = [
-            r for i in self.inactive if cd.rows[i] is not None
-            for r in range(cd.rows[i].start, cd.rows[i].stop)
-        ]
-        self.inactive_rows = np.array(inactive_rows, dtype=int)
-        velocity = [
+        frame_terms = [
             (i, t) for i, t in active
-            if type(t.residual) is FrameVelocityResidual and cd.rows[i] is not None
+            if type(t.residual) in _FRAME_CODES and cd.rows[i] is not None
         ]
         self.batches = []
-        if velocity:
-            rows = np.concatenate([np.r_[cd.rows[i]] for i, _ in velocity])
-            residuals = [t.residual for _, t in velocity]
-            self.batches.append(_FrameVelocityBatch(residuals, rows, cd.nv))
-        in_batch = {i for i, _ in velocity}
+        if frame_terms:
+            rows = [cd.rows[i].start for i, _ in frame_terms]
+            residuals = [t.residual for _, t in frame_terms]
+            self.batches.append(_FrameBatch(residuals, rows, cd.nv))
+        in_batch = {i for i, _ in frame_terms}
         self.residual_calls = [
             (t.residual, cd.r[i], cd.J[i]) for i, t in active if i not in in_batch
         ]
-        by_kind: dict[type, list] = {Quadratic: [], Barrier: []}
         self.activation_calls = []
+        compiled = []
+        w_dense, w_ident = np.ones(cd.r_dense.shape), np.ones(cd.r_ident.shape)
         for i, t in active:
-            kind = type(t.activation)
-            if cd.rows[i] is not None and kind in by_kind:
-                by_kind[kind].append((i, t))
-            else:
+            kind = _KERNEL_KINDS.get(type(t.activation))
+            rows = cd.rows[i] if cd.rows[i] is not None else cd.ident_rows[i]
+            if kind is None or rows is None:
                 self.activation_calls.append((i, t, t.residual, cd.r[i], cd.J[i]))
-        self.groups = [_Group(k, items, cd, scale) for k, items in by_kind.items() if items]
+                continue
+            dense = cd.rows[i] is not None
+            if t.activation.w is not None:
+                (w_dense if dense else w_ident)[rows] = t.activation.w
+            p = t.activation.p if kind == _kernels.SMOOTH_ABS else 0.0
+            sp = cd.spans[i]
+            compiled.append((kind, i, rows.start, rows.stop, sp.start, sp.stop, dense,
+                             t.weight, p))
+        cols = list(zip(*compiled, strict=True)) or [()] * 9
+        ints = [np.array(c, dtype=np.int64) for c in cols[:6]]
+        self.kernel_layout = (
+            w_dense, w_ident, *ints, np.array(cols[6], dtype=np.bool_),
+            np.array(cols[7], dtype=float), np.array(cols[8], dtype=float),
+        )
 
 
 _WEIGHT = operator.attrgetter("weight")
+_NO_Z, _NO_ZZ = np.zeros(0), np.zeros((0, 0))  # calc: no derivatives to add to
 
 
 class CostModel:
     """A sum of named cost terms (names unique); ``costs["com"]`` gives a term.
 
-    Term weights and residual references may change between evaluations. A term's
-    activation is read into the evaluation plan of each set of weights: replace the term
-    rather than change an activation's parameters in place.
+    Term weights and residual references may change between evaluations. The terms'
+    activations, residual types and row layout are read into an evaluation plan the
+    first time a set of weights is evaluated (`CostData.plan`): to change an activation
+    or a residual's frames, build a new model rather than change them in place.
     """
 
     def __init__(self, terms: list[CostTerm] | tuple[CostTerm, ...] = ()) -> None:
@@ -810,8 +839,8 @@ class CostModel:
     def __contains__(self, name: str) -> bool:
         return name in self._index
 
-    def _key(self, scale: float) -> tuple:
-        return (scale, *map(_WEIGHT, self.terms))
+    def _key(self) -> tuple:
+        return tuple(map(_WEIGHT, self.terms))
 
     @property
     def need(self) -> Need:
@@ -829,63 +858,43 @@ class CostModel:
         return CostData(self.terms, nv, nu)
 
     def calc(self, cd: CostData, kin: Kinematics, x, u) -> float:
-        plan = cd.plan(self.terms, self._key(1.0))
+        plan = cd.plan(self.terms, self._key())
         values = cd.values
         values[plan.inactive] = 0.0
         rd = cd.r_dense
         for batch in plan.batches:
-            batch.calc(kin, rd)
+            batch.evaluate(kin, rd, cd.J_dense, False)
         for res, r, _ in plan.residual_calls:
             res.calc(kin, x, u, r)
-        total = 0.0
+        total = _kernels.accumulate(
+            rd, cd.J_dense, cd.r_ident, *plan.kernel_layout, 1.0, False, values, _NO_Z,
+            _NO_ZZ, cd.g, cd.H,
+        )
         for i, t, _, r, _ in plan.activation_calls:
             values[i] = t.weight * t.activation.value(r)
             total += values[i]
-        for group in plan.groups:
-            total += group.evaluate(rd[group.rows], cd)[2]
         return total
 
     def calc_diff(
         self, cd: CostData, kin: Kinematics, x, u, Lz: np.ndarray, Lzz: np.ndarray, scale: float
     ) -> float:
         """Add ``scale *`` gradient and Gauss-Newton Hessian to ``Lz``, ``Lzz``; return the cost."""
-        plan = cd.plan(self.terms, self._key(scale))
-        cd.use(plan)
+        plan = cd.plan(self.terms, self._key())
         values = cd.values
         values[plan.inactive] = 0.0
-        rd, gd, hd, Jd = cd.r_dense, cd.g_dense, cd.h_dense, cd.J_dense
+        rd, Jd = cd.r_dense, cd.J_dense
         for batch in plan.batches:
-            batch.calc(kin, rd)
-            batch.jacobian(kin, Jd)
+            batch.evaluate(kin, rd, Jd, True)
         for res, r, J in plan.residual_calls:
             res.calc(kin, x, u, r)
             res.jacobian(kin, x, u, J)
-        total = 0.0
-        rank_one = []
+        total = _kernels.accumulate(
+            rd, Jd, cd.r_ident, *plan.kernel_layout, scale, True, values, Lz, Lzz, cd.g, cd.H
+        )
         for i, t, res, r, J in plan.activation_calls:
             v, g, h, c = t.activation.local(r)
-            w = scale * t.weight
-            rows = cd.rows[i]
-            if rows is None:
-                sp = cd.spans[i]
-                res.add_gauss_newton(J, g, h, c, Lz[sp], Lzz[sp, sp], w)
-            else:
-                np.multiply(g, w, out=cd.g_rows[i])
-                np.multiply(h, w, out=cd.h_rows[i])
-                if c:
-                    rank_one.append((w * c, g @ J, cd.spans[i]))
+            sp = cd.spans[i]
+            res.add_gauss_newton(J, g, h, c, Lz[sp], Lzz[sp, sp], scale * t.weight)
             values[i] = t.weight * v
             total += values[i]
-        for group in plan.groups:
-            rows = group.rows
-            g, h, value = group.evaluate(rd[rows], cd)
-            total += value
-            gd[rows] = g * group.w_rows
-            if h is not None:
-                hd[rows] = h * group.w_rows
-        if Jd.shape[0]:
-            Lz += gd @ Jd
-            Lzz += Jd.T @ (hd[:, None] * Jd)
-            for coef, jg, sp in rank_one:
-                Lzz[sp, sp] -= coef * np.outer(jg, jg)
         return total
