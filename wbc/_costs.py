@@ -58,6 +58,7 @@ class Kinematics:
     def __init__(self, model: pin.Model, nu: int) -> None:
         self.model = model
         self.data = model.createData()
+        self.oMf = self.data.oMf  # the frame placements' vector (fetched once)
         self.nq, self.nv, self.nu = model.nq, model.nv, nu
         self.q = np.zeros(model.nq)
         self.v = np.zeros(model.nv)
@@ -519,7 +520,7 @@ class _FrameBatch:
                 self.referenced.append(res)
                 n_refs += res.nr
         n = len(self.frames)
-        self.R, self.p, self.vl = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 6))
+        self.T, self.vl = np.zeros((n, 4, 4)), np.zeros((n, 6))
         self.DQ, self.DV = np.zeros((n, 6, nv)), np.zeros((n, 6, nv))
         self.refs = np.zeros(n_refs)
         i64 = np.int64
@@ -538,11 +539,9 @@ class _FrameBatch:
 
     def evaluate(self, kin: Kinematics, r_dense: np.ndarray, J_dense: np.ndarray, diff: bool):
         m, d = kin.model, kin.data
-        R, p, vl = self.R, self.p, self.vl
+        T, vl, oMf = self.T, self.vl, kin.oMf
         for k, fid in enumerate(self.frames):
-            M = d.oMf[fid]
-            R[k] = M.rotation
-            p[k] = M.translation
+            T[k] = oMf[fid].homogeneous
         for k, fid in self.velocity_frames:
             vl[k] = pin.getFrameVelocity(m, d, fid, LOCAL).vector
             if diff:
@@ -553,8 +552,7 @@ class _FrameBatch:
         if self.referenced:
             np.concatenate([res.reference for res in self.referenced], out=self.refs)
         _kernels.frame_terms(
-            R, p, vl, self.DQ, self.DV, *self.layout, self.refs, self.ref0, diff,
-            r_dense, J_dense,
+            T, vl, self.DQ, self.DV, *self.layout, self.refs, self.ref0, diff, r_dense, J_dense
         )
 
 

@@ -1,11 +1,17 @@
-"""Compiled (Numba) kernels of the per-knot cost evaluation.
+"""Compiled (Numba) inner loops of the iLQG solver's per-knot work.
 
 A linearized knot used to spend most of its time in about a hundred small NumPy calls
-of a microsecond each (activations, Gauss-Newton products, rank-one corrections). The
-kernels here do that work in one call per knot, on arrays laid out once per set of
-weights by `wbc._costs._Plan`. They exploit what the dense products could not: a term's
-Jacobian rows are non-zero only on its span of columns, and an inactive barrier row
-contributes nothing.
+of a microsecond each. The kernels here do that work in a few calls per knot, on arrays
+laid out once (per set of cost weights, by `wbc._costs._Plan`):
+
+- `frame_terms`: residuals and Jacobians of the frame terms of a cost model (frame
+  velocity, relative orientation, frame vertical, frame position), from what Pinocchio
+  computed for each frame;
+- `accumulate`: the activations (quadratic, barrier, smooth-abs) and their Gauss-Newton
+  gradient and Hessian, using that a term's Jacobian rows are non-zero only on its span
+  of columns and that an inactive barrier row contributes nothing;
+- `free_flyer_step_jacobian`: the step Jacobian of the semi-implicit Euler step;
+- `riccati_knot` / `value_update`: one knot of the backward pass.
 
 Compiled on first use and cached on disk (``cache=True``): the first process on a
 machine pays a few seconds, later ones load the cache.
@@ -184,11 +190,11 @@ def jlog3(theta, w, out):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True)
 def frame_terms(
-    R, p, vl, DQ, DV, code, fa, fb, row, comp0, comp1, comps, refs, ref0, diff, r, J
+    T, vl, DQ, DV, code, fa, fb, row, comp0, comp1, comps, refs, ref0, diff, r, J
 ):  # pragma: no cover - compiled
     """Residuals (and with ``diff`` Jacobians) of the frame terms of one knot.
 
-    Per frame ``f``: world rotation ``R[f]`` and position ``p[f]``, LOCAL spatial velocity
+    Per frame ``f``: world placement ``T[f]`` (4, 4), LOCAL spatial velocity
     ``vl[f]`` (linear, angular), its derivatives ``DQ[f]``, ``DV[f]`` in (dq, dv) (``DV``
     is the LOCAL frame Jacobian; for frames without velocity terms only ``DV`` is read).
     Term ``k`` of kind ``code[k]`` on frame ``fa[k]`` (and ``fb[k]``) writes its rows from
@@ -200,6 +206,7 @@ def frame_terms(
     w = np.empty(3)
     Jl = np.empty((3, 3))
     Jd = np.empty((3, nv))
+    R = T[:, :3, :3]
     for k in range(code.shape[0]):
         f, r0 = fa[k], row[k]
         Rf = R[f]
@@ -264,7 +271,7 @@ def frame_terms(
         else:  # FRAME_POSITION
             for n in range(comp1[k] - comp0[k]):
                 ax = comps[comp0[k] + n]
-                r[r0 + n] = p[f, ax] - refs[ref0[k] + n]
+                r[r0 + n] = T[f, ax, 3] - refs[ref0[k] + n]
                 if not diff:
                     continue
                 Jrow = J[r0 + n]
@@ -273,3 +280,161 @@ def frame_terms(
                     Jrow[col] = (
                         Rf[ax, 0] * Jf[0, col] + Rf[ax, 1] * Jf[1, col] + Rf[ax, 2] * Jf[2, col]
                     )
+
+
+# ------------------------------------------------------------------ dynamics
+
+
+@numba.njit(cache=True, nogil=True)
+def free_flyer_step_jacobian(a_q, a_v, a_tau, dt, Jq, Jv, F):  # pragma: no cover - compiled
+    """``F = [Fx Fu]`` (2 nv, 2 nv + nu) of the semi-implicit Euler step of a free-flyer
+    robot: ``dv' = dv + dt (a_q dq + a_v dv + a_tau du)``, ``dq' = Jq dq + Jv dt dv'``,
+    where ``Jq``, ``Jv`` (``dIntegrate``) are the identity outside their 6x6 base block.
+    ``a_tau`` is (nv, nv): its first 6 columns (the unactuated base) are skipped."""
+    nv = a_q.shape[0]
+    nu = F.shape[1] - 2 * nv
+    for i in range(nv):
+        Fv = F[nv + i]
+        for j in range(nv):
+            Fv[j] = a_q[i, j] * dt
+            Fv[nv + j] = a_v[i, j] * dt
+        Fv[nv + i] += 1.0
+        for j in range(nu):
+            Fv[2 * nv + j] = a_tau[i, 6 + j] * dt
+    for i in range(6, nv):
+        Fq, Fv = F[i], F[nv + i]
+        for c in range(2 * nv + nu):
+            Fq[c] = Fv[c] * dt
+        Fq[i] += 1.0
+    for i in range(6):
+        Fq = F[i]
+        for c in range(2 * nv + nu):
+            s = 0.0
+            for m in range(6):
+                s += Jv[i, m] * F[nv + m, c]
+            Fq[c] = s * dt
+        for m in range(6):
+            Fq[m] += Jq[i, m]
+
+
+# ------------------------------------------------------------------ Riccati recursion
+
+
+@numba.njit(cache=True, nogil=True)
+def riccati_knot(
+    F, Lz, Lzz, Vx, Vxx, mu, ndx, u, lo, hi, bounded, Qz, Qzz, VF, L, k, K, QuuK, tmp
+):  # pragma: no cover - compiled
+    """One knot of the Riccati recursion (`wbc._solver._backward`).
+
+    ``Qz = Lz + F^T Vx``, ``Qzz = Lzz + F^T Vxx F``; the Cholesky factor ``L`` of
+    ``Q_uu + mu I``; ``k = -(Q_uu + mu I)^-1 Q_u``. If ``u + k`` is inside the bounds (or
+    the knot is unbounded): ``K = -(Q_uu + mu I)^-1 Q_ux`` and the value update
+    (`value_update`) into ``Vx``, ``Vxx``. Returns ``(status, d1, d2)``: status 0 done,
+    1 the step leaves the bounds (the caller solves the box QP and calls
+    `value_update`), -1 ``Q_uu + mu I`` is not positive definite.
+    """
+    nz = Qz.shape[0]
+    nu = nz - ndx
+    np.dot(Vxx, F, VF)
+    np.dot(F.T, VF, Qzz)
+    for a in range(nz):
+        for b in range(nz):
+            Qzz[a, b] += Lzz[a, b]
+    np.dot(F.T, Vx, Qz)
+    for a in range(nz):
+        Qz[a] += Lz[a]
+    # Cholesky of Quu + mu I (lower)
+    for i in range(nu):
+        for j in range(i + 1):
+            s = Qzz[ndx + i, ndx + j]
+            if i == j:
+                s += mu
+            for m in range(j):
+                s -= L[i, m] * L[j, m]
+            if i == j:
+                if not s > 0.0:
+                    return -1, 0.0, 0.0
+                L[i, i] = np.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    # k = -(L L^T)^-1 Qu
+    for i in range(nu):
+        s = Qz[ndx + i]
+        for m in range(i):
+            s -= L[i, m] * k[m]
+        k[i] = s / L[i, i]
+    for i in range(nu - 1, -1, -1):
+        s = k[i]
+        for m in range(i + 1, nu):
+            s -= L[m, i] * k[m]
+        k[i] = s / L[i, i]
+    for i in range(nu):
+        k[i] = -k[i]
+    if bounded:
+        for i in range(nu):
+            if k[i] < lo[i] - u[i] or k[i] > hi[i] - u[i]:
+                return 1, 0.0, 0.0
+    # K = -(L L^T)^-1 Qux
+    for c in range(ndx):
+        for i in range(nu):
+            s = Qzz[ndx + i, c]
+            for m in range(i):
+                s -= L[i, m] * K[m, c]
+            K[i, c] = s / L[i, i]
+        for i in range(nu - 1, -1, -1):
+            s = K[i, c]
+            for m in range(i + 1, nu):
+                s -= L[m, i] * K[m, c]
+            K[i, c] = s / L[i, i]
+    for i in range(nu):
+        for c in range(ndx):
+            K[i, c] = -K[i, c]
+    d1, d2 = value_update(Qz, Qzz, ndx, k, K, Vx, Vxx, QuuK, tmp)
+    return 0, d1, d2
+
+@numba.njit(cache=True, nogil=True)
+def value_update(Qz, Qzz, ndx, k, K, Vx, Vxx, QuuK, tmp):  # pragma: no cover - compiled
+    """Value function of a knot with the unregularized Q_uu (Tassa 2012, eq. 11):
+    ``Vx = Qx + K^T (Quu k + Qu) + Qux^T k``, ``Vxx = Qxx + K^T (Quu K + Qux) + Qux^T K``
+    (symmetrized). Returns ``(k^T Q_u, 0.5 k^T Q_uu k)``."""
+    nz = Qz.shape[0]
+    nu = nz - ndx
+    Quu = Qzz[ndx:, ndx:]
+    Qux = Qzz[ndx:, :ndx]
+    quu_k = np.zeros(nu)
+    d1 = 0.0
+    d2 = 0.0
+    for i in range(nu):
+        s = 0.0
+        for j in range(nu):
+            s += Quu[i, j] * k[j]
+        quu_k[i] = s
+        d1 += k[i] * Qz[ndx + i]
+    for i in range(nu):
+        d2 += 0.5 * k[i] * quu_k[i]
+        quu_k[i] += Qz[ndx + i]
+    # Vx = Qx + K^T (Quu k + Qu) + Qux^T k
+    for c in range(ndx):
+        s = Qz[c]
+        for i in range(nu):
+            s += K[i, c] * quu_k[i] + Qux[i, c] * k[i]
+        Vx[c] = s
+    # QuuK = Quu K + Qux
+    np.dot(np.ascontiguousarray(Quu), K, QuuK)
+    for i in range(nu):
+        for c in range(ndx):
+            QuuK[i, c] += Qux[i, c]
+    # Vxx = Qxx + K^T QuuK + Qux^T K, symmetrized
+    np.dot(K.T, QuuK, tmp)
+    for a in range(ndx):
+        for b in range(ndx):
+            s = 0.0
+            for i in range(nu):
+                s += Qux[i, a] * K[i, b]
+            tmp[a, b] += s + Qzz[a, b]
+    for a in range(ndx):
+        for b in range(a, ndx):
+            v = 0.5 * (tmp[a, b] + tmp[b, a])
+            Vxx[a, b] = v
+            Vxx[b, a] = v
+    return d1, d2

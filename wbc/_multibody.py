@@ -25,6 +25,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 import pinocchio as pin
 
+from . import _kernels
 from ._costs import CostModel, Kinematics, Need
 from ._errors import WBCError
 from ._stage import StageData, StageModel
@@ -328,21 +329,18 @@ class ContactStage(StageModel):
             dq = vn * dt
             data.xnext[:nq] = pin.integrate(dyn.model, q, dq)
             F = data.Fxu
-            Fv = F[nv:]
-            np.multiply(a_q, dt, out=Fv[:, :nv])
-            np.multiply(a_v, dt, out=Fv[:, nv : 2 * nv])
-            Fv[:, nv : 2 * nv] += self._eye_v
-            np.multiply(a_tau[:, 6:], dt, out=Fv[:, 2 * nv :])
             Jq = pin.dIntegrate(dyn.model, q, dq, pin.ARG0)
             Jv = pin.dIntegrate(dyn.model, q, dq, pin.ARG1)
-            # dq' = Jq dq + Jv dt dv'; Jq, Jv are identity outside the base's 6x6 block.
-            Fq = F[:nv]
+            # dq' = Jq dq + Jv dt dv'
             if self._structured:
-                np.multiply(Fv, dt, out=Fq)
-                Fq[:6] = Jv[:6, :6] @ Fq[:6]
-                Fq[:6, :6] += Jq[:6, :6]
-                Fq[6:, 6:nv] += self._eye_v[6:, 6:]
+                _kernels.free_flyer_step_jacobian(a_q, a_v, a_tau, dt, Jq, Jv, F)
             else:
+                Fv = F[nv:]
+                np.multiply(a_q, dt, out=Fv[:, :nv])
+                np.multiply(a_v, dt, out=Fv[:, nv : 2 * nv])
+                Fv[:, nv : 2 * nv] += self._eye_v
+                np.multiply(a_tau[:, 6:], dt, out=Fv[:, 2 * nv :])
+                Fq = F[:nv]
                 np.matmul(Jv, Fv, out=Fq)
                 Fq *= dt
                 Fq[:, :nv] += Jq

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.linalg import lapack
 
+from . import _kernels
 from ._boxqp import box_qp
 from ._errors import WBCError
 from ._stage import StageData, StageModel
@@ -189,6 +190,7 @@ class _Workspace:
         self.Qz = np.zeros(nz)
         self.Qzz = np.zeros((nz, nz))
         self.QuuK = np.zeros((nu, ndx))
+        self.L = np.zeros((nu, nu))  # Cholesky factor of Q_uu + mu I
         self.tmp_x = np.zeros((ndx, ndx))
         self.dx = np.zeros(ndx)
         self.eye_u = np.eye(nu)
@@ -430,61 +432,35 @@ def _backward(
     Vx[:] = td.Lx
     Vxx[:] = td.Lxx
     d1 = d2 = 0.0
-    Qz, Qzz, VF, QuuK = ws.Qz, ws.Qzz, ws.VF, ws.QuuK
-    Qx, Qu = Qz[:ndx], Qz[ndx:]
-    Qxx, Qux, Quu = Qzz[:ndx, :ndx], Qzz[ndx:, :ndx], Qzz[ndx:, ndx:]
-    eye_u = ws.eye_u
+    Qz, Qzz, VF, QuuK, L = ws.Qz, ws.Qzz, ws.VF, ws.QuuK, ws.L
+    Qu, Qux, Quu = Qz[ndx:], Qzz[ndx:, :ndx], Qzz[ndx:, ndx:]
     for t in range(p.horizon - 1, -1, -1):
         d = p.datas[t]
-        F = d.Fxu
-        np.matmul(Vxx, F, out=VF)
-        np.matmul(F.T, VF, out=Qzz)
-        Qzz += d.Lzz
-        np.matmul(F.T, Vx, out=Qz)
-        Qz += d.Lz
-        quu_reg = Quu + mu * eye_u
-        chol, info = lapack.dpotrf(quu_reg, lower=1, clean=0)
-        if info != 0:
+        k, K, u = ws.k[t], ws.K[t], ws.us[t]
+        # Q, the Cholesky factor of Q_uu + mu I, the Newton step and, when it stays
+        # inside the bounds, the gains and the value update: one compiled call.
+        status, a, b = _kernels.riccati_knot(
+            d.Fxu, d.Lz, d.Lzz, Vx, Vxx, mu, ndx, u, ws.lo[t], ws.hi[t], ws.bounded[t],
+            Qz, Qzz, VF, L, k, K, QuuK, ws.tmp_x,
+        )
+        if status < 0:
             return None
-        k, K = ws.k[t], ws.K[t]
-        kk, _ = lapack.dpotrs(chol, Qu, lower=1)
-        np.negative(kk, out=k)
-        clamped = False
-        if ws.bounded[t]:
-            u = ws.us[t]
-            lo, hi = ws.lo[t] - u, ws.hi[t] - u
-            if np.any(k < lo) or np.any(k > hi):
-                res = box_qp(quu_reg, Qu, lo, hi, k, max_iterations=s.box_qp_iterations)
-                if not res.ok:
-                    return None
-                k[:] = res.x
-                K[:] = 0.0
-                if res.chol is not None:
-                    f = res.free
-                    Kf, _ = lapack.dpotrs(res.chol, Qux[f], lower=1)
-                    K[f] = -Kf
-                clamped = True
-        if not clamped:
-            KK, _ = lapack.dpotrs(chol, Qux, lower=1)
-            np.negative(KK, out=K)
-        # Value function with the unregularized Q_uu (Tassa 2012, eq. 11).
-        np.matmul(Quu, K, out=QuuK)
-        quu_k = Quu @ k
-        d1 += float(k @ Qu)
-        d2 += float(0.5 * (k @ quu_k))
-        # Vx = Qx + K^T (Quu k + Qu) + Qux^T k
-        quu_k += Qu
-        np.matmul(K.T, quu_k, out=Vx)
-        Vx += Qx
-        Vx += Qux.T @ k
-        # Vxx = Qxx + K^T (Quu K + Qux) + Qux^T K, symmetrized
-        QuuK += Qux
-        np.matmul(K.T, QuuK, out=Vxx)
-        Vxx += Qxx
-        np.matmul(Qux.T, K, out=ws.tmp_x)
-        Vxx += ws.tmp_x
-        np.add(Vxx, Vxx.T, out=ws.tmp_x)
-        np.multiply(ws.tmp_x, 0.5, out=Vxx)
+        if status > 0:  # the Newton step leaves the bounds: box QP on Q_uu + mu I
+            quu_reg = Quu + mu * ws.eye_u
+            res = box_qp(
+                quu_reg, Qu, ws.lo[t] - u, ws.hi[t] - u, k, max_iterations=s.box_qp_iterations
+            )
+            if not res.ok:
+                return None
+            k[:] = res.x
+            K[:] = 0.0
+            if res.chol is not None:
+                f = res.free
+                Kf, _ = lapack.dpotrs(res.chol, Qux[f], lower=1)
+                K[f] = -Kf
+            a, b = _kernels.value_update(Qz, Qzz, ndx, k, K, Vx, Vxx, QuuK, ws.tmp_x)
+        d1 += a
+        d2 += b
     return d1, d2
 
 
