@@ -48,6 +48,7 @@ class Kinematics:
 
     Attributes:
         model, data: the Pinocchio model and a data object for kinematics only.
+        oMf: ``data.oMf``, the frame placements (fetched once).
         q, v: configuration (nq,) and velocity (nv,) at which ``data`` was computed.
         diff: True in ``calc_diff`` (Jacobians available), False in ``calc``.
         forces: contact wrenches of the soles in contact, in each sole frame, (6 * nc,).
@@ -752,11 +753,11 @@ class _Plan:
     """How a `CostModel` evaluates one CostData for one set of weights.
 
     The stacked frame terms are evaluated together (`_FrameBatch`), every other active
-    residual by its term. The activations and Gauss-Newton products
-    of the stacked and identity-Jacobian terms with a quadratic, barrier or smooth-abs
-    activation go to one compiled call (`wbc._kernels.accumulate`), with their layout
-    (rows, column spans, weights) in the arrays made here; other activations
-    (user-defined) and structured residuals go term by term, in term order.
+    residual by its term. The activations and Gauss-Newton products of the stacked and
+    identity-Jacobian terms with a quadratic, barrier or smooth-abs activation go to one
+    compiled call (`wbc._kernels.accumulate`), with their layout (rows, column spans,
+    weights) in the arrays made here; other activations (user-defined) and structured
+    residuals go term by term, in term order.
     """
 
     def __init__(self, cd: CostData, terms: list[CostTerm]) -> None:
