@@ -13,12 +13,12 @@ PROFILE = dict(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
 
 
 def _episode(
-    beta: float, gamma: float, duration: float, pushes=(), friction=1.0, robot="g1", iterations=1
+    beta: float, gamma: float, duration: float, pushes=(), friction=1.0, robot="g1", iterations=1,
+    velocity=PROFILE["velocity"],
 ):
     robot = robots.load(robot)
-    plan = planner.plan(
-        robot, planner.Gait(**PROFILE), planner.Weights.uniform(alpha=1.0, beta=beta, gamma=gamma)
-    )
+    gait = planner.Gait(**{**PROFILE, "velocity": velocity})
+    plan = planner.plan(robot, gait, planner.Weights.uniform(alpha=1.0, beta=beta, gamma=gamma))
     with sim.make_backend("pybullet", robot) as backend:
         episode = sim.run_episode(
             backend,
@@ -138,6 +138,25 @@ def test_slippery_ground_separates_a_fast_plan_from_a_low_friction_one():
     assert fast.fell and 2.0 < fast.fall_time < 5.0, fast.summary()
     assert not robust.fell, robust.summary()
     assert robust.summary()["max_foot_slip"] < 0.05
+
+
+@pytest.mark.slow
+def test_the_papers_weights_walk_on_slippery_ground_where_the_unweighted_plan_falls():
+    # The paper's scenario 1(c) with its weights, near its friction, at v_des = 0.3 m/s
+    # (where beta = gamma = 0 walks on mu = 1): on mu = 0.2 the unweighted plan (0.30 m/s)
+    # slips and falls within a second of walking, while beta = 70, gamma = 30 (0.17 m/s,
+    # the price in velocity tracking) walks the 10 s. Measured around it: beta = gamma = 0
+    # falls on every mu from 0.15 to 0.25 and walks from 0.26; beta = 70, gamma = 30 walks
+    # on 0.15 to 0.25 (and with gamma = 29.9, 30.1 on 0.18), falls on 0.14.
+    _, _, nominal = _episode(0.0, 0.0, 10.0, velocity=0.3)
+    _, _, unweighted = _episode(0.0, 0.0, 10.0, friction=0.2, velocity=0.3)
+    _, plan, robust = _episode(70.0, 30.0, 10.0, friction=0.2, velocity=0.3)
+    assert not nominal.fell, nominal.summary()
+    assert unweighted.fell and 2.0 < unweighted.fall_time < 4.0, unweighted.summary()
+    assert not robust.fell, robust.summary()
+    measured, planned = _walking_velocity(robust, plan)
+    assert 0.15 < planned < 0.2
+    assert measured == pytest.approx(planned, abs=0.03)
 
 
 @pytest.mark.slow
