@@ -512,7 +512,12 @@ class _FrameBatch:
             ids = self._frames_of(res)
             fa.append(index[ids[0]])
             fb.append(index[ids[-1]])
-            sel = getattr(res, "components", getattr(res, "axes", np.zeros(0, dtype=int)))
+            if type(res) is FrameVelocityResidual:
+                sel = res.components
+            elif type(res) is FramePositionResidual:
+                sel = res.axes
+            else:  # orientation terms: all three (or two) rows, no selection
+                sel = ()
             comp0.append(len(comps))
             comps.extend(int(c) for c in sel)
             comp1.append(len(comps))
