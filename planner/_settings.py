@@ -69,6 +69,10 @@ class Gait:
         velocity: v_des, the desired forward CoM velocity while walking. [m/s]
         t_start_walk: when the reference velocity steps from 0 to ``velocity``. [s]
         t_stop_walk: when it steps back to 0. [s]
+        velocity_ramp: the reference rises linearly from 0 at ``t_start_walk`` to
+            ``velocity`` at ``t_start_walk + velocity_ramp`` and falls back linearly
+            from ``t_stop_walk`` to 0 at ``t_stop_walk + velocity_ramp`` (0: steps, as in
+            the paper). A ramp spares the walk a velocity step from standstill. [s]
         duration: total duration of the walk. [s]
         dt: planner sample time (knot spacing of the QP). [s]
         first_swing: the foot that makes the first step.
@@ -87,6 +91,7 @@ class Gait:
     velocity: float = 1.0  # [m/s]
     t_start_walk: float = 2.0  # [s]
     t_stop_walk: float = 8.0  # [s]
+    velocity_ramp: float = 0.0  # [s]
     duration: float = 10.0  # [s]
     dt: float = 0.1  # [s]
     first_swing: Side = Side.RIGHT
@@ -142,6 +147,11 @@ class Gait:
                 f"need 0 <= t_start_walk <= t_stop_walk <= duration, got t_start_walk={t0} s, "
                 f"t_stop_walk={t1} s, duration={duration} s"
             )
+        ramp = _finite("velocity_ramp", self.velocity_ramp, low=0.0)
+        if t1 + ramp > duration + 1e-9:
+            raise PlannerError(
+                f"velocity_ramp={ramp} s after t_stop_walk={t1} s runs past duration={duration} s"
+            )
         if not isinstance(self.first_swing, Side):
             raise PlannerError(
                 f"first_swing must be a robots.Side (Side.LEFT or Side.RIGHT), "
@@ -155,7 +165,14 @@ class Gait:
 
     def velocity_reference(self, t: float) -> float:
         """The reference forward CoM velocity at time ``t`` [s]. [m/s]"""
-        return self.velocity if self.t_start_walk <= t < self.t_stop_walk else 0.0
+        t0, t1, ramp = self.t_start_walk, self.t_stop_walk, self.velocity_ramp
+        if t < t0:
+            return 0.0
+        if ramp > 0:
+            up = min(1.0, (t - t0) / ramp)
+            down = 1.0 if t < t1 else max(0.0, 1.0 - (t - t1) / ramp)
+            return self.velocity * min(up, down)
+        return self.velocity if t < t1 else 0.0
 
 
 def _pair(name: str, value, *, positive: bool) -> tuple[float, float]:

@@ -66,6 +66,9 @@ def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--iterations", type=int, default=None, metavar="N",
                    help="iLQG iterations per 20 ms re-solve (default: wbc.MPCSettings, 1; "
                    "2 survives more pushes at about 1.6x the wall time)")
+    p.add_argument("--multiple-shooting", action="store_true",
+                   help="warm-start each re-solve from the previous prediction's states as "
+                   "shooting nodes (FDDP; no diverged re-solves; use with --iterations 3)")
 
 
 def mpc_settings_from_args(args: argparse.Namespace) -> Any:
@@ -74,13 +77,15 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
     Raises:
         TuneError: ``--iterations`` below 1.
     """
-    if args.iterations is None:
+    shooting = bool(getattr(args, "multiple_shooting", False))
+    if args.iterations is None and not shooting:
         return None
-    if args.iterations < 1:
+    if args.iterations is not None and args.iterations < 1:
         raise TuneError(f"bad --iterations {args.iterations}: must be an integer >= 1")
     import wbc
 
-    return wbc.MPCSettings(iterations=args.iterations)
+    extra = {} if args.iterations is None else {"iterations": args.iterations}
+    return wbc.MPCSettings(multiple_shooting=shooting, **extra)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -205,7 +210,9 @@ def run(args: argparse.Namespace) -> int:
         mu_max=args.mu_max,
         sim_s=result.sim_s,
         mpc={"iterations_per_solve": result.controller.settings.iterations,
+             "multiple_shooting": result.controller.settings.multiple_shooting,
              "solves": stats.solves, "failures": stats.failures,
+             "longest_failure_run": stats.longest_failure_run,
              "iterations": stats.iterations, "solve_s": stats.solve_time,
              "linearization_s": stats.linearization_time, "policy_s": stats.policy_time,
              "late_touchdowns": stats.late_touchdowns},

@@ -79,6 +79,13 @@ class MPCSettings:
         replan_period: simulated time between two re-solves (a multiple of the
             simulator step; at most ``knot_dt``). [s]
         iterations: iLQG iterations per re-solve (warm-started).
+        multiple_shooting: warm-start each re-solve from the shifted prediction's states
+            as shooting nodes (gaps allowed, closed by the line search: FDDP) instead of
+            rolling the shifted policy out from the measured state. No re-solve then
+            diverges; with one iteration the closed loop is weaker than the default
+            (measured: five walks the single-shooting default holds fall), with three it
+            walks G1's β = γ = 0 plan at 0.5 m/s that single shooting falls with 1–8
+            iterations (docs/DESIGN.md).
         initial_iterations: iterations of the first solve, at `reset`.
         max_solve_time: wall-time budget of one re-solve. [s]
         regularization: floor of the iLQG's regularization: one warm iteration per
@@ -109,6 +116,7 @@ class MPCSettings:
     knot_dt: float = 0.02  # [s]
     replan_period: float = 0.02  # [s]
     iterations: int = 1
+    multiple_shooting: bool = False
     initial_iterations: int = 20
     max_solve_time: float = math.inf  # [s]
     regularization: float = 1e-4  # smallest Q_uu regularization of the iLQG
@@ -166,6 +174,17 @@ class MPCStats:
     linearization_time: float = 0.0  # [s] part of it spent in calc_diff
     policy_time: float = 0.0  # [s] feedback evaluations between solves
     late_touchdowns: int = 0
+    failure_run: int = 0  # consecutive failed re-solves up to now
+    longest_failure_run: int = 0  # the longest such run
+
+    def count(self, failed: bool) -> None:
+        """Record the outcome of one re-solve."""
+        if failed:
+            self.failures += 1
+            self.failure_run += 1
+            self.longest_failure_run = max(self.longest_failure_run, self.failure_run)
+        else:
+            self.failure_run = 0
 
 
 class _Knot:
@@ -279,6 +298,7 @@ class MPC:
             refresh_gains=False,
             reg_init=s.regularization,
             reg_min=s.regularization,
+            multiple_shooting=s.multiple_shooting,
         )
         self._solver_init = SolverSettings(max_iterations=s.initial_iterations)
         self.result: Result | None = None
@@ -444,10 +464,29 @@ class MPC:
         return result
 
     def _replan(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+        self._t_attempt = t
+        # Numerical trouble inside the controller (an SVD that does not converge on a
+        # state gone wild, an overflow) is a failed re-solve, never an exception out of
+        # the control loop: the previous policy is kept.
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                result = self._attempt(t, q, v)
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError, ZeroDivisionError) as e:
+            _log.debug("MPC re-solve failed at t=%.3f s (%s)", t, e)
+            result = None
+        if result is None:
+            self.stats.count(True)
+            _log.debug("MPC solve at t=%.3f s diverged; keeping the previous policy", t)
+            return
+        self.stats.count(result.status is Status.NO_DESCENT)
+        self.result = result
+        self._t_solve = t
+        self._sides = [st.contacts.sides for st in self._stages[:-1]]
+
+    def _attempt(self, t: float, q: np.ndarray, v: np.ndarray) -> Result | None:
         s = self.settings
         x = self._x
         x[: self.robot.nq], x[self.robot.nq :] = q, v
-        self._t_attempt = t
         steps = max(0, min(s.knots, round((t - self._t_solve) / s.knot_dt)))
         warm = shift(self.result, steps)
         prev_sides = [self._sides[min(k + steps, s.knots - 1)] for k in range(s.knots)]
@@ -460,7 +499,7 @@ class MPC:
                 warm.us[k] = self.dynamics.quasi_static(warm.xs[k], stage.contacts)
                 warm.K[k] = 0.0
         self.problem.set_x0(x)
-        # Warm start with the shifted policy; if its rollout diverges from the measured
+        # Warm start with the shifted solution; if it cannot be used from the measured
         # state, retry open loop, then from torques that hold the measured pose.
         attempts = (
             lambda: self._solve(None, warm, self._solver),
@@ -471,7 +510,6 @@ class MPC:
                 self._solver,
             ),
         )
-        result = None
         for attempt in attempts:
             try:
                 candidate = attempt()
@@ -479,17 +517,8 @@ class MPC:
                 _log.debug("MPC solve failed at t=%.3f s (%s)", t, e)
                 continue
             if _usable(candidate):
-                result = candidate
-                break
-        if result is None:
-            self.stats.failures += 1
-            _log.debug("MPC solve at t=%.3f s diverged; keeping the previous policy", t)
-            return
-        if result.status is Status.NO_DESCENT:
-            self.stats.failures += 1
-        self.result = result
-        self._t_solve = t
-        self._sides = [st.contacts.sides for st in self._stages[:-1]]
+                return candidate
+        return None
 
     def _policy(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         t0 = time.perf_counter()

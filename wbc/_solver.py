@@ -57,6 +57,15 @@ class SolverSettings:
             linearize once more so that the returned gains belong to the returned
             trajectory. False saves one linearization and backward pass (the MPC
             choice, as in Crocoddyl): the gains then come from the previous nominal.
+        multiple_shooting: a warm start's states are kept as shooting nodes (with gaps
+            between ``f(x_t, u_t)`` and ``x_{t+1}``, and between ``x0`` and the first
+            node) instead of being replaced by a rollout from ``x0``: the backward pass
+            accounts for the gaps and a step of length α closes a fraction α of them
+            (FDDP, Mastalli et al. 2020). A warm start that no longer fits the measured
+            state is then improved instead of rolled out into divergence.
+        accept_increase: with gaps, a step whose model predicts a cost increase (closing
+            gaps costs) is accepted while the actual increase stays below this factor
+            times the predicted one.
     """
 
     max_iterations: int = 100
@@ -70,6 +79,8 @@ class SolverSettings:
     accept_ratio: float = 1e-4
     box_qp_iterations: int = 100
     refresh_gains: bool = True
+    multiple_shooting: bool = False
+    accept_increase: float = 2.0
 
     def __post_init__(self) -> None:
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 0:
@@ -89,6 +100,8 @@ class SolverSettings:
             raise WBCError(f"reg_factor must be > 1, got {self.reg_factor!r}")
         if not self.line_search or any(not 0 < a <= 1 for a in self.line_search):
             raise WBCError(f"line_search steps must lie in (0, 1], got {self.line_search!r}")
+        if not self.accept_increase >= 1:
+            raise WBCError(f"accept_increase must be >= 1, got {self.accept_increase!r}")
 
 
 class Problem:
@@ -193,6 +206,8 @@ class _Workspace:
         self.L = np.zeros((nu, nu))  # Cholesky factor of Q_uu + mu I
         self.tmp_x = np.zeros((ndx, ndx))
         self.dx = np.zeros(ndx)
+        self.gaps = np.zeros((N + 1, ndx))  # gaps[t]: f(x_{t-1}, u_{t-1}) ⊖ x_t; gaps[0]: x0 ⊖ x_0
+        self.Dx = np.zeros((N + 1, ndx))  # full-step deviations of the LQ model
         self.eye_u = np.eye(nu)
         self.lo, self.hi = p.bounds()
         self.bounded = np.isfinite(self.lo).any(axis=1) | np.isfinite(self.hi).any(axis=1)
@@ -215,6 +230,8 @@ class Result:
         costs: cost after each iteration (first entry: the initial rollout).
         solve_time: wall time. [s]
         u_lower, u_upper: control bounds per knot, (horizon, nu).
+        gap: largest gap left between the shooting nodes (multiple shooting; 0 when the
+            trajectory is a rollout of its controls from ``x0``).
     """
 
     xs: np.ndarray
@@ -231,6 +248,7 @@ class Result:
     u_lower: np.ndarray
     u_upper: np.ndarray
     state: object = dataclasses.field(repr=False)
+    gap: float = 0.0
 
     @property
     def converged(self) -> bool:
@@ -306,7 +324,20 @@ def solve(
     us0 = np.zeros((N, nu)) if us_init is None else np.asarray(us_init, dtype=float)
     if us0.shape != (N, nu):
         raise WBCError(f"us_init must have shape ({N}, {nu}), got {us0.shape}")
-    if gains is not None:
+    shooting = s.multiple_shooting and xs_init is not None
+    gaps = None  # the gaps between the nodes, while there are any (multiple shooting)
+    if shooting:
+        xs_init = np.asarray(xs_init, dtype=float)
+        if xs_init.shape != (N + 1, p.nx):
+            raise WBCError(f"xs_init must be ({N + 1}, {p.nx}), got {xs_init.shape}")
+        ws.xs[:] = xs_init
+        np.clip(us0, ws.lo, ws.hi, out=ws.us)
+        ws.k[:] = 0.0
+        ws.K[:] = 0.0
+        cost = _evaluate_nodes(p, ws, linearize=s.max_iterations > 0)
+        gaps = ws.gaps
+        linearized = s.max_iterations > 0 and np.isfinite(cost)
+    elif gains is not None:
         if xs_init is None:
             raise WBCError("gains given without xs_init: the feedback needs its nominal states")
         xs_init = np.asarray(xs_init, dtype=float)
@@ -348,11 +379,13 @@ def solve(
         iterations += 1
         if need_linearization:
             p.calc_diff(ws.xs, ws.us)
+            if gaps is not None:
+                _update_gaps(p, ws)
             need_linearization = False
         gains_stale = False
         # Backward pass, raising μ until every Q_uu factorizes.
         while True:
-            dv = _backward(p, ws, mu, s)
+            dv = _backward(p, ws, mu, s, gaps)
             if dv is not None:
                 break
             mu = max(mu * s.reg_factor, s.reg_min if s.reg_min > 0 else 1e-9)
@@ -361,9 +394,9 @@ def solve(
         if dv is None:
             status = Status.NO_DESCENT
             break
-        d1, d2 = dv
+        d1, d2 = dv if gaps is None else _model_change(p, ws, gaps)
         expected = -(d1 + d2)
-        if expected < s.tolerance:
+        if gaps is None and expected < s.tolerance:
             status = Status.CONVERGED
             costs.append(cost)
             break
@@ -375,15 +408,29 @@ def solve(
         fuse = iterations < s.max_iterations or s.refresh_gains
         for i, alpha in enumerate(s.line_search):
             linearized = fuse and i == 0
-            new_cost = _forward(p, ws, alpha, linearize=linearized)
+            new_cost = _forward(p, ws, alpha, linearize=linearized, gaps=gaps)
             exp_a = -(alpha * d1 + alpha * alpha * d2)
-            if cost - new_cost >= s.accept_ratio * exp_a and np.isfinite(new_cost):
+            if not np.isfinite(new_cost):
+                continue
+            if exp_a >= 0 or gaps is None:
+                ok = cost - new_cost >= s.accept_ratio * exp_a
+            else:  # closing the gaps is predicted to cost: accept a bounded increase
+                ok = cost - new_cost >= s.accept_increase * exp_a
+            if ok:
                 accepted = True
                 break
         if accepted:
             ws.xs, ws.xs_try = ws.xs_try, ws.xs
             ws.us, ws.us_try = ws.us_try, ws.us
             cost = new_cost
+            if gaps is not None:
+                if alpha == 1.0:
+                    gaps = None  # a full step is a rollout from x0: no gaps left
+                    ws.gaps[:] = 0.0
+                elif linearized:
+                    _update_gaps(p, ws)
+                else:  # the stage data hold the trial's next states only after calc
+                    _update_gaps(p, ws)
             need_linearization = not linearized
             gains_stale = True
             if alpha >= 0.5:
@@ -401,9 +448,12 @@ def solve(
     if gains_stale and s.refresh_gains:
         if need_linearization:
             p.calc_diff(ws.xs, ws.us)
-        dv = _backward(p, ws, mu, s)
+            if gaps is not None:
+                _update_gaps(p, ws)
+        dv = _backward(p, ws, mu, s, gaps)
         if dv is not None:
-            expected = -(dv[0] + dv[1])
+            d1, d2 = dv if gaps is None else _model_change(p, ws, gaps)
+            expected = -(d1 + d2)
     return Result(
         xs=ws.xs.copy(),
         us=ws.us.copy(),
@@ -419,13 +469,18 @@ def solve(
         u_lower=ws.lo.copy(),
         u_upper=ws.hi.copy(),
         state=p.state,
+        gap=0.0 if gaps is None else float(np.abs(gaps).max()),
     )
 
 
 def _backward(
-    p: Problem, ws: _Workspace, mu: float, s: SolverSettings
+    p: Problem, ws: _Workspace, mu: float, s: SolverSettings, gaps: np.ndarray | None = None
 ) -> tuple[float, float] | None:
-    """Riccati recursion; fills ws.k, ws.K. Returns (Σ k^T Q_u, Σ ½ k^T Q_uu k), None on failure."""
+    """Riccati recursion; fills ws.k, ws.K. Returns (Σ k^T Q_u, Σ ½ k^T Q_uu k), None on failure.
+
+    With ``gaps`` (multiple shooting), the value function of node t + 1 is taken at the
+    end of the gap: ``V_x + V_xx f̄_{t+1}``.
+    """
     ndx = p.ndx
     td = p.terminal_data
     Vx, Vxx = ws.Vx, ws.Vxx
@@ -437,6 +492,8 @@ def _backward(
     for t in range(p.horizon - 1, -1, -1):
         d = p.datas[t]
         k, K, u = ws.k[t], ws.K[t], ws.us[t]
+        if gaps is not None:
+            Vx += Vxx @ gaps[t + 1]
         # Q, the Cholesky factor of Q_uu + mu I, the Newton step and, when it stays
         # inside the bounds, the gains and the value update: one compiled call.
         status, a, b = _kernels.riccati_knot(
@@ -464,13 +521,71 @@ def _backward(
     return d1, d2
 
 
-def _forward(p: Problem, ws: _Workspace, alpha: float, linearize: bool = False) -> float:
+def _forward(
+    p: Problem, ws: _Workspace, alpha: float, linearize: bool = False, gaps=None
+) -> float:
     # A rejected trial may diverge (overflow, NaN): it is detected and discarded.
     with np.errstate(all="ignore"):
-        return _forward_unguarded(p, ws, alpha, linearize)
+        return _forward_unguarded(p, ws, alpha, linearize, gaps)
 
 
-def _forward_unguarded(p: Problem, ws: _Workspace, alpha: float, linearize: bool) -> float:
+def _evaluate_nodes(p: Problem, ws: _Workspace, linearize: bool) -> float:
+    """Evaluate (and linearize) every stage at the nodes ws.xs, ws.us; fill ws.gaps."""
+    total = 0.0
+    with np.errstate(all="ignore"):
+        for m, d, x, u in zip(p.running, p.datas, ws.xs, ws.us, strict=False):
+            if linearize:
+                m.calc_diff(d, x, u)
+                total += d.cost
+            else:
+                total += m.calc(d, x, u)
+        xN = ws.xs[p.horizon]
+        if linearize:
+            p.terminal.calc_diff(p.terminal_data, xN, None)
+            total += p.terminal_data.cost
+        else:
+            total += p.terminal.calc(p.terminal_data, xN, None)
+    _update_gaps(p, ws)
+    return total if np.isfinite(total) else np.inf
+
+
+def _update_gaps(p: Problem, ws: _Workspace) -> None:
+    """``gaps[t+1] = f(x_t, u_t) ⊖ x_{t+1}`` from the stage data, ``gaps[0] = x0 ⊖ x_0``."""
+    diff = p.state.difference
+    diff(ws.xs[0], p.x0, out=ws.gaps[0])
+    for t, d in enumerate(p.datas):
+        diff(ws.xs[t + 1], d.xnext, out=ws.gaps[t + 1])
+
+
+def _model_change(p: Problem, ws: _Workspace, gaps: np.ndarray) -> tuple[float, float]:
+    """The LQ model's cost change of the full step, as (linear, quadratic) parts.
+
+    The step of length α changes the cost by ``α G + α² H`` by the model (every input
+    of the linearized rollout, feed-forward and gaps, scales with α); returns (G, H)
+    with H the half curvature, so that the expected decrease is ``-(α G + α² H)``.
+    """
+    ndx = p.ndx
+    Dx = ws.Dx
+    Dx[0] = gaps[0]
+    G = H = 0.0
+    dz = np.empty(ndx + p.nu)
+    for t, d in enumerate(p.datas):
+        dz[:ndx] = Dx[t]
+        np.matmul(ws.K[t], Dx[t], out=dz[ndx:])
+        dz[ndx:] += ws.k[t]
+        G += float(d.Lz @ dz)
+        H += 0.5 * float(dz @ (d.Lzz @ dz))
+        np.matmul(d.Fxu, dz, out=Dx[t + 1])
+        Dx[t + 1] += gaps[t + 1]
+    td = p.terminal_data
+    G += float(td.Lx @ Dx[-1])
+    H += 0.5 * float(Dx[-1] @ (td.Lxx @ Dx[-1]))
+    return G, H
+
+
+def _forward_unguarded(
+    p: Problem, ws: _Workspace, alpha: float, linearize: bool, gaps=None
+) -> float:
     """Roll out ``u = ū + α k + K (x ⊖ x̄)`` (clamped) into ws.xs_try, ws.us_try; return cost.
 
     With ``linearize`` every stage is evaluated by ``calc_diff`` (same next state and
@@ -499,7 +614,10 @@ def _forward_unguarded(p: Problem, ws: _Workspace, alpha: float, linearize: bool
             total += m.calc(d, xt[t], u)
         if not np.isfinite(total):
             return np.inf
-        xt[t + 1] = d.xnext
+        if gaps is not None and alpha < 1.0:  # keep a fraction 1 - α of the gap
+            p.state.integrate(d.xnext, (alpha - 1.0) * gaps[t + 1], out=xt[t + 1])
+        else:
+            xt[t + 1] = d.xnext
     if linearize:
         p.terminal.calc_diff(p.terminal_data, xt[p.horizon], None)
         return total + p.terminal_data.cost
