@@ -232,3 +232,42 @@ def test_settings_and_shapes_are_validated():
         problem.set_x0(np.zeros(2))
     res = solve(problem, settings=SolverSettings(max_iterations=0))
     assert res.status is Status.MAX_ITERATIONS and res.iterations == 0
+
+
+def test_multiple_shooting_closes_the_gaps_of_an_infeasible_warm_start():
+    # Nodes that are no trajectory at all (random states, random controls, and a first
+    # node away from x0): on linear dynamics one exact multiple-shooting iteration lands
+    # on the LQR solution, gaps closed, as single shooting does from any controls.
+    rng = np.random.default_rng(4)
+    problem, mats = _random_lq(rng)
+    xs, us, _ = _lqr(*mats, problem.horizon, problem.x0)
+    nodes = rng.standard_normal((problem.horizon + 1, problem.nx))
+    controls = rng.standard_normal((problem.horizon, problem.nu))
+    shooting = dataclasses.replace(EXACT, multiple_shooting=True)
+    res = solve(problem, nodes, controls, settings=shooting)
+    assert res.iterations == 1 and res.gap == 0.0
+    np.testing.assert_allclose(res.us, us, atol=1e-9)
+    np.testing.assert_allclose(res.xs, xs, atol=1e-9)
+    # Without the option the states are ignored (no gains given): the same optimum.
+    single = solve(problem, nodes, controls, settings=EXACT)
+    np.testing.assert_allclose(single.us, us, atol=1e-9)
+
+
+def test_multiple_shooting_swings_the_pendulum_up_from_a_straight_line_guess():
+    # A guess that is no motion of the pendulum (the angle going straight from 0 to pi
+    # at rest torque): multiple shooting starts from it, gaps and all, and converges to
+    # a swing-up within the torque limit with every gap closed.
+    dt, horizon, u_max = 0.02, 200, 4.0
+    running = [Pendulum(dt, u_max) for _ in range(horizon)]
+    problem = Problem(np.zeros(2), running, Pendulum(dt, u_max, terminal=True))
+    nodes = np.zeros((horizon + 1, 2))
+    nodes[:, 0] = np.linspace(0.0, np.pi, horizon + 1)
+    settings = SolverSettings(max_iterations=300, tolerance=1e-8, multiple_shooting=True)
+    res = solve(problem, nodes, np.zeros((horizon, 1)), settings=settings)
+    assert res.converged, res.status
+    assert res.gap == 0.0
+    assert np.all(np.abs(res.us) <= u_max)
+    assert abs(res.xs[-1, 0] - np.pi) < 0.05 and abs(res.xs[-1, 1]) < 0.2
+    # The trajectory is a rollout of its controls from x0.
+    xs, _ = problem.rollout(res.us)
+    np.testing.assert_allclose(xs, res.xs, atol=1e-9)

@@ -151,6 +151,45 @@ def test_solver_failure_keeps_the_previous_policy(g1, monkeypatch):
     assert mpc.stats.failures == 9
 
 
+def test_numerical_failure_outside_the_solver_is_a_counted_failed_resolve(g1, monkeypatch):
+    # Seen with horizon = 0.8: "SVD did not converge" in the quasi-static torques of a
+    # knot whose contacts changed under the shift, before any solve, escaped run_episode.
+    # Any numerical error of a re-solve is a failed re-solve: the previous policy stays,
+    # and the counters say how many failed and how many in a row at most.
+    plan = planner.plan(g1, _standing_gait(1.0), WEIGHTS)
+    mpc = wbc.MPC(g1, plan)
+    real = mpc._update_references
+    broken = {40, 60, 80, 140}  # ms: three re-solves in a row, then one alone
+
+    def update(t, q):
+        if round(t * 1e3) in broken:
+            raise np.linalg.LinAlgError("SVD did not converge")
+        return real(t, q)
+
+    monkeypatch.setattr(mpc, "_update_references", update)
+    q, v = g1.q_standing.copy(), np.zeros(g1.nv)
+    mpc.set_dt(1e-3)
+    mpc.reset(0.0, q, v)
+    taus = [mpc(tick * 1e-3, q, v) for tick in range(1, 201)]
+    assert all(np.all(np.isfinite(tau)) for tau in taus)
+    assert mpc.stats.failures == 4
+    assert mpc.stats.longest_failure_run == 3
+    assert mpc.stats.failure_run == 0  # the re-solves after 140 ms succeeded
+
+
+def test_multiple_shooting_mpc_stands_and_steps(g1):
+    # The FDDP warm start in the loop: standing, then one step, in PyBullet; no failed
+    # re-solve (a multiple-shooting re-solve cannot diverge on its warm start).
+    plan = planner.plan(g1, _standing_gait(0.5), WEIGHTS)
+    settings = wbc.MPCSettings(multiple_shooting=True, iterations=2)
+    mpc = wbc.MPC(g1, plan, settings)
+    with sim.make_backend("pybullet", g1) as b:
+        ep = sim.run_episode(b, mpc, duration=1.9)
+    assert not ep.fell, ep.summary()
+    assert mpc.stats.failures == 0 and mpc.stats.longest_failure_run == 0
+    assert mpc.result.gap < 1e-2
+
+
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [

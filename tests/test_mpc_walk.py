@@ -14,15 +14,19 @@ PROFILE = dict(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
 
 def _episode(
     beta: float, gamma: float, duration: float, pushes=(), friction=1.0, robot="g1", iterations=1,
-    velocity=PROFILE["velocity"],
+    velocity=PROFILE["velocity"], ramp=0.0, shooting=False,
 ):
     robot = robots.load(robot)
-    gait = planner.Gait(**{**PROFILE, "velocity": velocity})
+    gait = planner.Gait(**{**PROFILE, "velocity": velocity, "velocity_ramp": ramp})
     plan = planner.plan(robot, gait, planner.Weights.uniform(alpha=1.0, beta=beta, gamma=gamma))
     with sim.make_backend("pybullet", robot) as backend:
         episode = sim.run_episode(
             backend,
-            wbc.MPC(robot, plan, wbc.MPCSettings(iterations=iterations)),
+            wbc.MPC(
+                robot,
+                plan,
+                wbc.MPCSettings(iterations=iterations, multiple_shooting=shooting),
+            ),
             duration=duration,
             pushes=pushes,
             friction=friction,
@@ -72,6 +76,24 @@ def test_g1_walks_at_nearly_half_a_metre_per_second_with_two_iterations():
     assert measured == pytest.approx(planned, abs=0.03)
     assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
     print(f"walked: mean vx {measured:.3f} m/s (plan {planned:.3f})")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["g1", "talos"])
+def test_the_unweighted_plan_walks_with_multiple_shooting_and_a_ramp(robot):
+    # beta = gamma = 0 at v_des = 0.5 m/s: the plan that asks for the full speed with the
+    # ZMP on the sole edges. Single shooting falls it with 1 to 8 iterations per re-solve
+    # (G1) and at 3.4 s on Talos; with the velocity reference ramped over 1 s, warm starts
+    # kept as shooting nodes (FDDP) and 3 iterations it walks the 10 s at the plan's speed.
+    # (Without the ramp it falls at 3.0 s; beta = 1 still falls at 4.0 s; in MuJoCo G1
+    # needs 5 iterations.) At 1.0 m/s it still falls, on both robots, 1.5 s into the walk.
+    robot, plan, episode = _episode(0.0, 0.0, 10.0, robot=robot, iterations=3, ramp=1.0,
+                                    shooting=True)
+    assert not episode.fell, episode.summary()
+    measured, planned = _walking_velocity(episode, plan)
+    assert planned > 0.49
+    assert measured == pytest.approx(planned, abs=0.03)
+    assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
 
 
 @pytest.mark.slow

@@ -242,3 +242,28 @@ def test_the_walk_ends_at_rest_over_the_middle_of_the_feet(robot_name, weights, 
     # ...and the plan still walks: it is the stop that changed, not the speed.
     walking = [plan.sample(t).com_velocity[0] for t in np.arange(3.0, 8.0, 0.05)]
     assert np.mean(walking) > 0.4
+
+
+def test_velocity_ramp_spares_the_walk_a_velocity_step():
+    gait = planner.Gait(velocity=1.0, velocity_ramp=1.0)
+    assert gait.velocity_reference(1.99) == 0.0
+    assert gait.velocity_reference(2.5) == pytest.approx(0.5)
+    assert gait.velocity_reference(3.0) == pytest.approx(1.0)
+    assert gait.velocity_reference(7.99) == pytest.approx(1.0)
+    assert gait.velocity_reference(8.5) == pytest.approx(0.5)
+    assert gait.velocity_reference(9.0) == 0.0
+    robot = robots.load("g1")
+    weights = planner.Weights.uniform()
+    stepped = planner.plan(robot, planner.Gait(velocity=1.0), weights)
+    ramped = planner.plan(robot, gait, weights)
+    t = np.arange(1.5, 3.0, 0.01)
+    v_step = np.array([stepped.sample(s).com_velocity[0] for s in t])
+    v_ramp = np.array([ramped.sample(s).com_velocity[0] for s in t])
+    # The stepped plan starts early and overshoots (1.1 m/s at 2.2 s); the ramped one
+    # stays near its reference and still walks at v_des once the ramp is over.
+    assert v_step.max() > 1.05 and v_ramp.max() < v_step.max()
+    assert np.mean([ramped.sample(s).com_velocity[0] for s in np.arange(3.5, 7.5, 0.01)]) > 0.97
+    with pytest.raises(planner.PlannerError, match="velocity_ramp"):
+        planner.Gait(velocity_ramp=-0.1)
+    with pytest.raises(planner.PlannerError, match="velocity_ramp"):
+        planner.Gait(velocity_ramp=2.5)  # t_stop_walk = 8 s + 2.5 s > duration = 10 s

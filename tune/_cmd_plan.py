@@ -50,7 +50,8 @@ def gait_from_args(args: argparse.Namespace):
     t_start = args.t_start if args.t_start is not None else min(2.0, duration / 5)
     t_stop = args.t_stop if args.t_stop is not None else duration - t_start
     return planner.Gait(
-        velocity=args.velocity, duration=duration, t_start_walk=t_start, t_stop_walk=t_stop
+        velocity=args.velocity, duration=duration, t_start_walk=t_start, t_stop_walk=t_stop,
+        velocity_ramp=getattr(args, "velocity_ramp", 0.0),
     )
 
 

@@ -108,6 +108,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="start walking at [s] (default min(2, duration / 5))")
     p.add_argument("--t-stop", type=float, default=None,
                    help="stop walking at [s] (default duration − t-start)")
+    p.add_argument("--velocity-ramp", type=float, default=0.0, metavar="S",
+                   help="ramp the reference velocity up over S seconds from the start of the "
+                   "walk (and down after its stop); default 0, the paper's step")
     p.add_argument("--push", action="append", default=[], metavar="FX,FY,FZ@START:DURATION",
                    help="a push on the torso, world frame [N] from START for DURATION [s]; "
                    "repeatable")
