@@ -427,9 +427,7 @@ def solve(
                 if alpha == 1.0:
                     gaps = None  # a full step is a rollout from x0: no gaps left
                     ws.gaps[:] = 0.0
-                elif linearized:
-                    _update_gaps(p, ws)
-                else:  # the stage data hold the trial's next states only after calc
+                else:  # the stage data hold the accepted trial's next states
                     _update_gaps(p, ws)
             need_linearization = not linearized
             gains_stale = True
