@@ -529,20 +529,12 @@ def _forward(
 
 def _evaluate_nodes(p: Problem, ws: _Workspace, linearize: bool) -> float:
     """Evaluate (and linearize) every stage at the nodes ws.xs, ws.us; fill ws.gaps."""
-    total = 0.0
     with np.errstate(all="ignore"):
-        for m, d, x, u in zip(p.running, p.datas, ws.xs, ws.us, strict=False):
-            if linearize:
-                m.calc_diff(d, x, u)
-                total += d.cost
-            else:
-                total += m.calc(d, x, u)
-        xN = ws.xs[p.horizon]
         if linearize:
-            p.terminal.calc_diff(p.terminal_data, xN, None)
-            total += p.terminal_data.cost
+            p.calc_diff(ws.xs, ws.us)
+            total = sum(d.cost for d in p.datas) + p.terminal_data.cost
         else:
-            total += p.terminal.calc(p.terminal_data, xN, None)
+            total = p.calc(ws.xs, ws.us)
     _update_gaps(p, ws)
     return total if np.isfinite(total) else np.inf
 
@@ -566,7 +558,7 @@ def _model_change(p: Problem, ws: _Workspace, gaps: np.ndarray) -> tuple[float, 
     Dx = ws.Dx
     Dx[0] = gaps[0]
     G = H = 0.0
-    dz = np.empty(ndx + p.nu)
+    dz = ws.Qz  # scratch: the backward pass that filled it is done
     for t, d in enumerate(p.datas):
         dz[:ndx] = Dx[t]
         np.matmul(ws.K[t], Dx[t], out=dz[ndx:])
