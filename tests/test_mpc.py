@@ -177,6 +177,22 @@ def test_numerical_failure_outside_the_solver_is_a_counted_failed_resolve(g1, mo
     assert mpc.stats.failure_run == 0  # the re-solves after 140 ms succeeded
 
 
+def test_a_long_horizon_starts_from_the_held_state(g1):
+    # With horizon = 0.8 s (40 knots) the open-loop rollout of the quasi-static torques
+    # that starts the first solve diverges to NaN, and every re-solve after it failed
+    # (the "SVD did not converge" of the issue). The first solve then starts again
+    # from the measured state held at every knot as shooting nodes.
+    plan = planner.plan(g1, _standing_gait(1.0), WEIGHTS)
+    mpc = wbc.MPC(g1, plan, wbc.MPCSettings(horizon=0.8))
+    q, v = g1.q_standing.copy(), np.zeros(g1.nv)
+    mpc.set_dt(1e-3)
+    mpc.reset(0.0, q, v)
+    assert np.isfinite(mpc.result.cost) and mpc.result.gap < 1e-6
+    taus = [mpc(tick * 1e-3, q, v) for tick in range(1, 101)]
+    assert all(np.all(np.isfinite(tau)) for tau in taus)
+    assert mpc.stats.failures == 0
+
+
 def test_multiple_shooting_mpc_stands_and_steps(g1):
     # The FDDP warm start in the loop: standing, then one step, in PyBullet; no failed
     # re-solve (a multiple-shooting re-solve cannot diverge on its warm start).

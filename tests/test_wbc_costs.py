@@ -85,6 +85,7 @@ def _residuals(robot, dyn, rng):
         "joint_velocity": wbc.JointVelocityResidual(robot.nv),
         "com": wbc.CoMPositionResidual(rng.standard_normal(3)),
         "com_velocity": wbc.CoMVelocityResidual(rng.standard_normal(3)),
+        "dcm": wbc.DCMResidual(3.8, rng.standard_normal(2)),
         "foot_position": wbc.FramePositionResidual(lf, rng.standard_normal(3)),
         "torso_height": wbc.FramePositionResidual(torso, [0.9], axes=(2,)),
         "foot_velocity": wbc.FrameVelocityResidual(rf, rng.standard_normal(3)),

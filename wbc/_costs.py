@@ -437,6 +437,39 @@ class CoMVelocityResidual(Residual):
         J[:, nv:] = kin.data.Jcom
 
 
+class DCMResidual(Residual):
+    """``r = c_xy + ċ_xy / ω - ξ_ref`` (2,): the horizontal divergent component of motion
+    (capture point) of the LIPM of natural frequency ``ω``, world frame. [m]
+
+    Tracking the DCM instead of the CoM position and velocity separately leaves the
+    stable component ``c - ċ / ω`` free: the CoM may lag or lead its planned path while
+    its capture point, which alone decides whether the next footholds can catch it,
+    stays on the plan's.
+    """
+
+    nr = 2
+    need = Need.COM | Need.VELOCITY
+
+    def __init__(self, omega: float, reference: np.ndarray | None = None) -> None:
+        if not omega > 0:
+            raise WBCError(f"DCM natural frequency must be positive, got {omega!r}")
+        self.omega = float(omega)
+        self.reference = _vec(reference, 2, "DCM reference")
+
+    def span(self, nv, nu):
+        return slice(0, 2 * nv)
+
+    def calc(self, kin, x, u, r):
+        d = kin.data
+        r[:] = d.com[0][:2] + d.vcom[0][:2] / self.omega - self.reference
+
+    def jacobian(self, kin, x, u, J):
+        nv = kin.nv
+        Jc = kin.data.Jcom[:2]
+        J[:, :nv] = Jc + kin.dvcom_dq[:2] / self.omega
+        J[:, nv:] = Jc / self.omega
+
+
 class FramePositionResidual(Residual):
     """``r = p_f(q)[axes] - ref`` in the world frame (e.g. a foot, or the torso height). [m]"""
 

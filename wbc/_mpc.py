@@ -206,6 +206,7 @@ class _Knot:
         # The reference arrays, written in place at every re-solve (what `set_references`
         # does, without its per-call checks: the plan's samples have the right shapes).
         self._com_refs = [self.costs[n].residual.reference for n in ("com", "com_velocity")]
+        self._dcm = self.costs["dcm"]
         self._swing_refs = {
             side: [t.residual.reference for t in terms] for side, terms in self._swing_terms.items()
         }
@@ -214,6 +215,9 @@ class _Knot:
         com, com_velocity = self._com_refs
         com[:] = sample.com_position
         com_velocity[:] = sample.com_velocity
+        if self._dcm.weight:
+            dcm = self._dcm.residual
+            dcm.reference[:] = sample.com_position[:2] + sample.com_velocity[:2] / dcm.omega
         feet = sample.feet
         for side in swinging:
             position, velocity = self._swing_refs[side]
@@ -388,7 +392,17 @@ class MPC:
         self.problem.set_x0(x)
         # Each knot starts from the torques that hold the measured pose on its contacts.
         us0 = np.array([self.dynamics.quasi_static(x, st.contacts) for st in self._stages[:-1]])
-        self.result = self._solve(us0, None, self._solver_init)
+        result = self._solve(us0, None, self._solver_init)
+        if not _usable(result):
+            # The open-loop rollout of those torques diverges over a long horizon (0.8 s
+            # on G1: NaN): start again from the measured state held at every knot, as
+            # the nodes of a multiple-shooting solve.
+            still = np.tile(x, (self.settings.knots + 1, 1))
+            shooting = dataclasses.replace(self._solver_init, multiple_shooting=True)
+            result = self._solve(us0, still, shooting)
+        if not _usable(result):
+            raise WBCError(f"the MPC's first solve at t = {t:.3f} s diverged (cost {result.cost})")
+        self.result = result
         self._t_solve = self._t_attempt = t
         self._sides = [st.contacts.sides for st in self._stages[:-1]]
 
@@ -456,6 +470,8 @@ class MPC:
         with np.errstate(over="ignore", invalid="ignore"):
             if warm is None:
                 result = solve(self.problem, None, us_init, settings)
+            elif isinstance(warm, np.ndarray):  # shooting nodes
+                result = solve(self.problem, warm, us_init, settings)
             else:
                 result = solve(self.problem, warm, settings=settings)
         stats.solve_time += time.perf_counter() - t0

@@ -5,6 +5,10 @@ Terms (Sec. II-B of the paper, after Erez et al. 2013), with their names in the
 
 - ``com``, ``left_foot``, ``right_foot``: CoM and sole positions, smooth-abs. [m]
 - ``com_velocity``, ``left_foot_velocity``, ``right_foot_velocity``: quadratic. [m/s]
+- ``dcm``: the horizontal capture point ``c + ċ / ω`` (ω of the robot's standing CoM
+  height), quadratic; off by default (``dcm``, ``terminal_dcm``). With
+  ``terminal_com_scale`` < 1 the terminal knot tracks the capture point instead of
+  pinning the CoM position and velocity. [m]
 - ``torque`` (u → 0), ``joint_velocity``, ``pelvis_angular_velocity``,
   ``torso_vertical_velocity``, ``left_foot_yaw_rate``, ``right_foot_yaw_rate``.
 - ``pelvis_torso_alignment``, ``pelvis_left_foot_alignment``,
@@ -34,6 +38,7 @@ from ._costs import (
     ControlResidual,
     CostModel,
     CostTerm,
+    DCMResidual,
     FramePositionResidual,
     FrameVelocityResidual,
     FrameVerticalResidual,
@@ -50,7 +55,9 @@ from ._multibody import MultibodyDynamics
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class WholeBodyWeights:
     """Weights of the whole-body cost (running knots; the terminal knot multiplies them
-    by ``terminal_scale``). Units of each weight: cost per squared residual unit.
+    by ``terminal_scale``, and its CoM position and velocity weights also by
+    ``terminal_com_scale``; ``terminal_dcm`` is the terminal capture-point weight as it
+    stands). Units of each weight: cost per squared residual unit.
     """
 
     com: float = 1e3
@@ -73,6 +80,9 @@ class WholeBodyWeights:
     control: float = 0.0
     wrench: float = 0.0
     friction: float = 0.5  # friction coefficient of the pyramid in the wrench penalty
+    dcm: float = 0.0
+    terminal_dcm: float = 0.0
+    terminal_com_scale: float = 1.0
     terminal_scale: float = 10.0
 
     def __post_init__(self) -> None:
@@ -111,14 +121,15 @@ def whole_body_costs(
     feet = {f.side.value: f for f in robot.feet}
     if x_ref is None:
         x_ref = np.concatenate([robot.q_standing, np.zeros(robot.nv)])
+    com_scale = scale * (w.terminal_com_scale if terminal else 1.0)
+    com0 = robot.com(robot.q_standing)
+    omega = float(np.sqrt(9.81 / robot.com_height))
     terms = [
+        CostTerm("com", CoMPositionResidual(com0), com_scale * w.com, SmoothAbs(w.com_smoothing)),
+        CostTerm("com_velocity", CoMVelocityResidual(), com_scale * w.com_velocity),
         CostTerm(
-            "com",
-            CoMPositionResidual(robot.com(robot.q_standing)),
-            scale * w.com,
-            SmoothAbs(w.com_smoothing),
+            "dcm", DCMResidual(omega, com0[:2]), w.terminal_dcm if terminal else w.dcm
         ),
-        CostTerm("com_velocity", CoMVelocityResidual(), scale * w.com_velocity),
     ]
     placements = robot.sole_placements(robot.q_standing)
     for name, foot in feet.items():
