@@ -52,6 +52,49 @@ def test_activation_gradient_and_hessian(activation):
     assert np.linalg.eigvalsh(H).min() > 0
 
 
+def test_augmented_lagrangian_derivatives_with_multipliers():
+    from wbc._costs import AugmentedLagrangian, Barrier
+
+    a = AugmentedLagrangian(4)
+    a.shift[:] = [0.0, 0.3, 2.0, 0.0]
+    r = np.array([0.5, -0.1, -1.0, -0.2])  # active, active by its multiplier, both, inactive
+    h = 1e-6
+    g, H = np.zeros(4), np.zeros((4, 4))
+    value = a.derivatives(r, np.eye(4), g, H, 1.0)
+    assert value == pytest.approx(a.value(r), abs=1e-14)
+    gn = np.array([(a.value(r + h * e) - a.value(r - h * e)) / (2 * h) for e in np.eye(4)])
+    np.testing.assert_allclose(g, gn, atol=1e-8)
+    np.testing.assert_allclose(g, [0.5, 0.2, 1.0, 0.0], atol=1e-14)
+    np.testing.assert_allclose(np.diag(H), [1.0, 1.0, 1.0, 0.0], atol=1e-14)
+    # With zero multipliers it is the penalty `Barrier` up to the constant.
+    a.reset()
+    assert a.value(r) == pytest.approx(Barrier().value(r), abs=1e-14)
+    # The multiplier step keeps them in [0, cap].
+    a.update(np.array([1.0, -1.0, 5.0, 0.5]), cap=3.0)
+    np.testing.assert_allclose(a.shift, [1.0, 0.0, 3.0, 0.5])
+
+
+def test_augmented_lagrangian_meets_the_constraint_where_the_penalty_does_not():
+    """min 0.5 (x - 2)² s.t. x <= 1 with penalty ρ = 1: the penalty's minimizer is 1.5;
+    the augmented Lagrangian's, after multiplier steps, is 1 (its multiplier 1 = λ*)."""
+    from wbc._costs import AugmentedLagrangian, Barrier
+
+    def newton(activation, x=0.0):
+        for _ in range(20):  # piecewise quadratic: exact in a few steps
+            g, H = np.zeros(1), np.zeros((1, 1))
+            activation.derivatives(np.array([x - 1.0]), np.eye(1), g, H, 1.0)
+            x -= ((x - 2.0) + g[0]) / (1.0 + H[0, 0])
+        return x
+
+    assert newton(Barrier()) == pytest.approx(1.5, abs=1e-12)
+    al = AugmentedLagrangian(1)
+    for _ in range(40):
+        x = newton(al)
+        al.update(np.array([x - 1.0]))
+    assert x == pytest.approx(1.0, abs=1e-9)
+    assert al.shift[0] == pytest.approx(1.0, abs=1e-9)
+
+
 def test_smooth_abs_is_linear_far_away():
     a = SmoothAbs(0.01)
     assert a.value(np.array([10.0])) == pytest.approx(10.0 - 0.01, rel=1e-6)
@@ -96,6 +139,7 @@ def _residuals(robot, dyn, rng):
         "pelvis_foot_alignment": wbc.RelativeOrientationResidual(pelvis, rf),
         "torso_vertical": wbc.FrameVerticalResidual(torso),
         "foot_vertical": wbc.FrameVerticalResidual(lf),
+        "joint_limits": wbc.JointLimitResidual(m, 0.02),
     }
 
 

@@ -3,6 +3,7 @@
 from ._boxqp import BoxQPResult, box_qp
 from ._costs import (
     Activation,
+    AugmentedLagrangian,
     Barrier,
     CoMPositionResidual,
     CoMVelocityResidual,
@@ -14,6 +15,7 @@ from ._costs import (
     FramePositionResidual,
     FrameVelocityResidual,
     FrameVerticalResidual,
+    JointLimitResidual,
     JointVelocityResidual,
     Kinematics,
     Need,
@@ -45,6 +47,7 @@ __all__ = [
     "MPC",
     "MPC_WEIGHTS",
     "Activation",
+    "AugmentedLagrangian",
     "Barrier",
     "BoxQPResult",
     "CoMPositionResidual",
@@ -60,6 +63,7 @@ __all__ = [
     "FramePositionResidual",
     "FrameVelocityResidual",
     "FrameVerticalResidual",
+    "JointLimitResidual",
     "JointVelocityResidual",
     "Kinematics",
     "LQStage",

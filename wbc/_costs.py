@@ -265,6 +265,39 @@ class Barrier(Activation):
         return 0.5 * float(e @ r), e, w, 0.0
 
 
+class AugmentedLagrangian(Activation):
+    """The augmented Lagrangian of inequalities ``r <= 0`` (Rockafellar's form)::
+
+        a(r) = 0.5 Σ_i (max(r_i + μ_i, 0)² - μ_i²),    μ = λ / ρ >= 0
+
+    with the term's weight as the penalty ρ and ``shift`` the scaled multipliers μ, one
+    per row, updated by the caller between solves (`update`: ``μ ← max(μ + r, 0)``, the
+    first-order multiplier step). With μ = 0 it is `Barrier`. As the multipliers settle,
+    the minimizer satisfies the inequalities exactly with a finite ρ, where a penalty
+    needs ρ → ∞; its gradient ``ρ max(r + μ, 0)`` is the multiplier λ of the row.
+    """
+
+    def __init__(self, nr: int) -> None:
+        self.shift = np.zeros(int(nr))
+        self.w = None
+
+    def value(self, r: np.ndarray) -> float:
+        e = np.maximum(r + self.shift, 0.0)
+        return 0.5 * float(e @ e - self.shift @ self.shift)
+
+    def local(self, r):
+        e = np.maximum(r + self.shift, 0.0)
+        active = (e > 0).astype(float)
+        return 0.5 * float(e @ e - self.shift @ self.shift), e, active, 0.0
+
+    def update(self, r: np.ndarray, cap: float = np.inf) -> None:
+        """Multiplier step at the solution's residual ``r``, μ kept in [0, cap]."""
+        np.clip(self.shift + r, 0.0, cap, out=self.shift)
+
+    def reset(self) -> None:
+        self.shift[:] = 0.0
+
+
 # --------------------------------------------------------------------------- residuals
 
 
@@ -634,6 +667,63 @@ class FrameVerticalResidual(Residual):
         Jw = kin.angular_jacobian(self.frame_id)
         # d(R e_z) = R (ω × e_z) = -R [e_z]× ω
         J[:] = -(R[:2] @ self._SKEW_EZ) @ Jw
+
+
+class JointLimitResidual(Residual):
+    """Inequalities ``r <= 0`` keeping the actuated joints inside their position limits
+    less a margin: ``q_j - (q_max,j - m)`` then ``(q_min,j + m) - q_j`` for every 1-DoF
+    joint after the free flyer, (2 nj,). Use with `Barrier` or `AugmentedLagrangian`.
+    [rad, m]
+
+    The rigid-body prediction knows no joint limits: without this a fast walk's
+    prediction straightens G1's knees past their stop (found at 0.7 m/s: the swing knee
+    pressed its -0.087 rad limit with 20-50 N m while the prediction flexed through it).
+    """
+
+    def __init__(self, model, margin: float = 0.0) -> None:
+        if not margin >= 0:
+            raise WBCError(f"joint limit margin must be >= 0, got {margin!r}")
+        qi, vi, lo, hi = [], [], [], []
+        for j in range(2, model.njoints):  # joint 1 is the free flyer
+            joint = model.joints[j]
+            if joint.nq != 1 or joint.nv != 1:
+                continue
+            a, b = model.lowerPositionLimit[joint.idx_q], model.upperPositionLimit[joint.idx_q]
+            if not (np.isfinite(a) and np.isfinite(b) and b - a > 2 * margin):
+                continue
+            qi.append(joint.idx_q)
+            vi.append(joint.idx_v)
+            lo.append(a + margin)
+            hi.append(b - margin)
+        self.q_index = np.array(qi, dtype=int)
+        self.v_index = np.array(vi, dtype=int)
+        self.lower, self.upper = np.array(lo), np.array(hi)
+        self.nj = len(qi)
+        self.nr = 2 * self.nj
+
+    def calc(self, kin, x, u, r):
+        q = x[self.q_index]
+        np.subtract(q, self.upper, out=r[: self.nj])
+        np.subtract(self.lower, q, out=r[self.nj :])
+
+    def init_jacobian(self, J):
+        rows = np.arange(self.nj)
+        J[rows, self.v_index] = 1.0
+        J[self.nj + rows, self.v_index] = -1.0
+
+    def jacobian(self, kin, x, u, J):
+        pass
+
+    def add_gauss_newton(self, J, g, h, c, grad, hess, scale):
+        # J = [E; -E] with E selecting the joints' tangent coordinates.
+        n, cols = self.nj, self.v_index
+        jg = g[:n] - g[n:]
+        grad[cols] += scale * jg
+        hess[cols, cols] += scale * (h[:n] + h[n:])
+        if c:
+            full = np.zeros(grad.shape)
+            full[cols] = jg
+            hess -= (scale * c) * np.outer(full, full)
 
 
 class ContactWrenchResidual(Residual):

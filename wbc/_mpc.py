@@ -25,7 +25,7 @@ import pinocchio as pin
 from ._errors import WBCError
 from ._multibody import ContactSet, ContactStage, DynamicsSettings, MultibodyDynamics
 from ._solver import Problem, Result, SolverSettings, Status, shift, solve
-from ._wholebody import WholeBodyWeights, whole_body_costs
+from ._wholebody import CONTACT_CONSTRAINTS, WholeBodyWeights, whole_body_costs
 
 try:
     from robots import Side
@@ -108,6 +108,13 @@ class MPCSettings:
         ankle_torque_scale: if set, the prediction bounds the ankle pitch / roll torques
             to this fraction of what the sole can transmit (m g times half its length /
             width), a crude stand-in for the CoP limit; None keeps the effort limits.
+        contact_constraints: how the prediction's contact wrenches are kept in the
+            sole's CoP box, unilateral and in the friction pyramid: ``"penalty"`` (a
+            quadratic penalty of weight ``weights.wrench``) or ``"augmented_lagrangian"``
+            (penalty ``weights.wrench`` plus one multiplier per inequality and knot,
+            stepped after every re-solve at the solution and shifted with the warm
+            start, so that the constraints are met exactly once they settle).
+        multiplier_cap: upper bound of the scaled multipliers λ/ρ. [N, N m]
         posture_weights: per-component weights of the state regularization
             (ndx,), or None for the default (base orientation and joints).
     """
@@ -124,6 +131,8 @@ class MPCSettings:
     weights: WholeBodyWeights | None = None
     locked_joints: tuple[str, ...] | None = None
     ankle_torque_scale: float | None = None
+    contact_constraints: str = "penalty"
+    multiplier_cap: float = 1e3
     locked_kp: float = 40.0  # [N m/rad]
     locked_kd: float = 1.0  # [N m s/rad], capped per joint for stability at the sim rate
     dynamics: DynamicsSettings = dataclasses.field(
@@ -144,6 +153,13 @@ class MPCSettings:
             raise WBCError(
                 f"replan_period={self.replan_period} s must not exceed knot_dt={self.knot_dt} s"
             )
+        if self.contact_constraints not in CONTACT_CONSTRAINTS:
+            raise WBCError(
+                f"MPC contact_constraints must be one of {', '.join(CONTACT_CONSTRAINTS)}, "
+                f"got {self.contact_constraints!r}"
+            )
+        if not self.multiplier_cap > 0:
+            raise WBCError(f"MPC multiplier_cap must be > 0, got {self.multiplier_cap!r}")
         for name in ("iterations", "initial_iterations"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
@@ -191,11 +207,30 @@ class _Knot:
     """One knot's whole-body cost, with handles to switch the swing-foot terms."""
 
     def __init__(
-        self, dyn: MultibodyDynamics, weights: WholeBodyWeights, x_ref, posture_w, terminal: bool
+        self,
+        dyn: MultibodyDynamics,
+        weights: WholeBodyWeights,
+        x_ref,
+        posture_w,
+        terminal: bool,
+        contact_constraints: str = "penalty",
     ) -> None:
         self.costs = whole_body_costs(
-            dyn, weights, terminal=terminal, state_weights=posture_w, x_ref=x_ref
+            dyn,
+            weights,
+            terminal=terminal,
+            state_weights=posture_w,
+            x_ref=x_ref,
+            contact_constraints=contact_constraints,
         )
+        # The augmented Lagrangians of the running knot: (activation, term index, the
+        # side whose contact the inequalities belong to, or None).
+        self.multipliers = []
+        if contact_constraints == "augmented_lagrangian" and not terminal:
+            names = [(f"{side.value}_wrench", side) for side in (Side.LEFT, Side.RIGHT)]
+            for name, side in [*names, ("joint_limits", None)]:
+                term = self.costs[name]
+                self.multipliers.append((term.activation, self.costs.terms.index(term), side))
         self._swing_terms = {
             side: [self.costs[f"{side.value}_foot"], self.costs[f"{side.value}_foot_velocity"]]
             for side in (Side.LEFT, Side.RIGHT)
@@ -274,7 +309,8 @@ class MPC:
         self._dxk, self._dxk_of, self._dxk_j = None, None, -1  # `_policy`'s knot difference
         both = ContactSet.at(robot, robot.q_standing, (Side.LEFT, Side.RIGHT))
         self._knots = [
-            _Knot(dyn, weights, x_ref, posture_w, terminal=False) for _ in range(s.knots)
+            _Knot(dyn, weights, x_ref, posture_w, False, s.contact_constraints)
+            for _ in range(s.knots)
         ]
         self._terminal = _Knot(dyn, weights, x_ref, posture_w, terminal=True)
         running = [ContactStage(dyn, k.costs, both, dt=s.knot_dt) for k in self._knots]
@@ -312,6 +348,10 @@ class MPC:
         self._u = np.zeros(robot.nu)
         self._data = robot.model.createData()
         self._sim_dt = 1e-3
+        # The augmented Lagrangian's multiplier steps evaluate the accepted solution in
+        # buffers of their own (the solver's stay as it left them).
+        self._al = bool(self._knots[0].multipliers)
+        self._al_datas = [st.create_data() for st in running] if self._al else []
         self._wrap_linearization()
 
     def _init_locked(self, full, robot) -> None:
@@ -405,6 +445,7 @@ class MPC:
         self.result = result
         self._t_solve = self._t_attempt = t
         self._sides = [st.contacts.sides for st in self._stages[:-1]]
+        self._step_multipliers(result)
 
     # -------------------------------------------------------------- internals
     def _contact_set(self, sides: frozenset, sample) -> ContactSet:
@@ -498,6 +539,7 @@ class MPC:
         self.result = result
         self._t_solve = t
         self._sides = [st.contacts.sides for st in self._stages[:-1]]
+        self._step_multipliers(result)
 
     def _attempt(self, t: float, q: np.ndarray, v: np.ndarray) -> Result | None:
         s = self.settings
@@ -507,6 +549,7 @@ class MPC:
         warm = shift(self.result, steps)
         prev_sides = [self._sides[min(k + steps, s.knots - 1)] for k in range(s.knots)]
         self._update_references(t, q)
+        self._shift_multipliers(steps, prev_sides)
         # A knot whose contact set changed under the shift gets the torques that hold
         # its predicted pose on the new contacts: the old ones (say, double-support
         # torques on a leg that now swings) would throw the rollout far away.
@@ -535,6 +578,44 @@ class MPC:
             if _usable(candidate):
                 return candidate
         return None
+
+    def _step_multipliers(self, result: Result) -> None:
+        """The augmented Lagrangian's multiplier step at the accepted solution."""
+        if not self._al:
+            return
+        cap = self.settings.multiplier_cap
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k, (knot, stage, data) in enumerate(
+                zip(self._knots, self._stages[:-1], self._al_datas, strict=True)
+            ):
+                stage.calc(data, result.xs[k], result.us[k])
+                for activation, i, side in knot.multipliers:
+                    r = data.costs.r[i]
+                    if (side is None or side in stage.contacts.sides) and np.all(np.isfinite(r)):
+                        activation.update(r, cap)
+                    else:
+                        activation.reset()
+
+    def _shift_multipliers(self, steps: int, prev_sides: list) -> None:
+        """Shift the multipliers with the warm start; a contact new at its knot starts at 0."""
+        if not self._al:
+            return
+        knots = self._knots
+        n = len(knots)
+        if steps:
+            old = [[a.shift.copy() for a, _, _ in knot.multipliers] for knot in knots]
+            for k, knot in enumerate(knots):
+                for j, (activation, _, _) in enumerate(knot.multipliers):
+                    if k + steps < n:
+                        activation.shift[:] = old[k + steps][j]
+                    else:  # a new knot: its neighbour's multipliers are the best guess
+                        activation.shift[:] = old[n - 1][j]
+        for k, (knot, stage) in enumerate(zip(knots, self._stages[:-1], strict=True)):
+            for activation, _, side in knot.multipliers:
+                if side is not None and (
+                    side not in stage.contacts.sides or side not in prev_sides[k]
+                ):
+                    activation.reset()
 
     def _policy(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         t0 = time.perf_counter()

@@ -17,6 +17,12 @@ Terms (Sec. II-B of the paper, after Erez et al. 2013), with their names in the
 - ``torso_height``: the torso frame's height (the LIPM's fixed value + offset). [m]
 - ``state`` (x → x_ref, weighted) and ``control`` (u → u_ref) regularization.
 - ``left_wrench``, ``right_wrench``: optional CoP-in-sole and friction-pyramid penalties.
+- ``joint_limits``: the actuated joints inside their position limits less
+  ``joint_limit_margin`` (off by default). [rad]
+
+With ``contact_constraints="augmented_lagrangian"`` the wrench and joint-limit
+inequalities of the running knots are augmented Lagrangians (their weight the penalty),
+whose multipliers the caller steps between solves (the MPC does).
 
 A weight of 0 leaves a term in the model but skips it (no cost of evaluation), so a
 weight can be turned on later without rebuilding. References are per knot, set in
@@ -31,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._costs import (
+    AugmentedLagrangian,
     Barrier,
     CoMPositionResidual,
     CoMVelocityResidual,
@@ -42,6 +49,7 @@ from ._costs import (
     FramePositionResidual,
     FrameVelocityResidual,
     FrameVerticalResidual,
+    JointLimitResidual,
     JointVelocityResidual,
     Quadratic,
     RelativeOrientationResidual,
@@ -62,6 +70,7 @@ class WholeBodyWeights:
 
     com: float = 1e3
     com_smoothing: float = 0.01  # [m] smooth-abs scale p
+    com_vertical_scale: float = 1.0  # factor on the CoM height's share of ``com``
     foot: float = 1e3
     foot_smoothing: float = 0.01  # [m]
     com_velocity: float = 10.0
@@ -80,6 +89,9 @@ class WholeBodyWeights:
     control: float = 0.0
     wrench: float = 0.0
     friction: float = 0.5  # friction coefficient of the pyramid in the wrench penalty
+    sole_margin: float = 0.0  # [m] the CoP box of the wrench terms is the sole less this
+    joint_limits: float = 0.0
+    joint_limit_margin: float = 0.02  # [rad] (or m: prismatic joints)
     dcm: float = 0.0
     terminal_dcm: float = 0.0
     terminal_com_scale: float = 1.0
@@ -95,6 +107,10 @@ class WholeBodyWeights:
                 raise WBCError(f"{name} must be positive, got {getattr(self, name)!r}")
 
 
+#: The treatments of the contact-wrench inequalities (`whole_body_costs`).
+CONTACT_CONSTRAINTS = ("penalty", "augmented_lagrangian")
+
+
 def whole_body_costs(
     dynamics: MultibodyDynamics,
     weights: WholeBodyWeights | None = None,
@@ -102,6 +118,7 @@ def whole_body_costs(
     terminal: bool = False,
     state_weights: np.ndarray | None = None,
     x_ref: np.ndarray | None = None,
+    contact_constraints: str = "penalty",
 ) -> CostModel:
     """Build one knot's `CostModel` with every term of the paper (see module docstring).
 
@@ -111,7 +128,16 @@ def whole_body_costs(
         terminal: the terminal knot (control-dependent terms dropped, weights scaled).
         state_weights: per-coordinate weights of the ``state`` term, (ndx,) (default 1).
         x_ref: reference of the ``state`` term, (nx,) (default: the standing state).
+        contact_constraints: how the ``*_wrench`` inequalities enter: ``"penalty"`` (a
+            `Barrier`, weight ``wrench``) or ``"augmented_lagrangian"`` (an
+            `AugmentedLagrangian` of penalty ``wrench``, whose multipliers the caller
+            updates between solves).
     """
+    if contact_constraints not in CONTACT_CONSTRAINTS:
+        raise WBCError(
+            f"contact_constraints must be one of {', '.join(CONTACT_CONSTRAINTS)}, "
+            f"got {contact_constraints!r}"
+        )
     w = weights or WholeBodyWeights()
     robot = dynamics.robot
     m = robot.model
@@ -125,7 +151,17 @@ def whole_body_costs(
     com0 = robot.com(robot.q_standing)
     omega = float(np.sqrt(9.81 / robot.com_height))
     terms = [
-        CostTerm("com", CoMPositionResidual(com0), com_scale * w.com, SmoothAbs(w.com_smoothing)),
+        CostTerm(
+            "com",
+            CoMPositionResidual(com0),
+            com_scale * w.com,
+            SmoothAbs(
+                w.com_smoothing,
+                None
+                if w.com_vertical_scale == 1.0
+                else np.array([1.0, 1.0, w.com_vertical_scale]),
+            ),
+        ),
         CostTerm("com_velocity", CoMVelocityResidual(), com_scale * w.com_velocity),
         CostTerm(
             "dcm", DCMResidual(omega, com0[:2]), w.terminal_dcm if terminal else w.dcm
@@ -190,6 +226,17 @@ def whole_body_costs(
             "state", StateResidual(dynamics.state, x_ref), scale * w.state, Quadratic(state_weights)
         ),
     ]
+    limits = JointLimitResidual(m, w.joint_limit_margin)
+    terms.append(
+        CostTerm(
+            "joint_limits",
+            limits,
+            scale * w.joint_limits,
+            AugmentedLagrangian(limits.nr)
+            if contact_constraints == "augmented_lagrangian" and not terminal
+            else Barrier(),
+        )
+    )
     if not terminal:
         terms += [
             CostTerm("torque", ControlResidual(dynamics.nu), w.torque),
@@ -200,10 +247,15 @@ def whole_body_costs(
                 CostTerm(
                     f"{name}_wrench",
                     ContactWrenchResidual(
-                        foot.side, w.friction, 0.5 * foot.length, 0.5 * foot.width
+                        foot.side,
+                        w.friction,
+                        0.5 * foot.length - w.sole_margin,
+                        0.5 * foot.width - w.sole_margin,
                     ),
                     w.wrench,
-                    Barrier(),
+                    Barrier()
+                    if contact_constraints == "penalty"
+                    else AugmentedLagrangian(ContactWrenchResidual.nr),
                 )
             )
     return CostModel(terms)
