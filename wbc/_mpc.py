@@ -115,6 +115,10 @@ class MPCSettings:
             stepped after every re-solve at the solution and shifted with the warm
             start, so that the constraints are met exactly once they settle).
         multiplier_cap: upper bound of the scaled multipliers λ/ρ. [N, N m]
+        contact_anchor: where the prediction's contact stabilization holds a sole:
+            ``"plan"`` (at its planned foothold, flat) or ``"measured"`` (a sole in
+            stance at the measured state is held at its measured placement for the rest
+            of that stance; later stances at the plan's footholds).
         posture_weights: per-component weights of the state regularization
             (ndx,), or None for the default (base orientation and joints).
     """
@@ -133,6 +137,7 @@ class MPCSettings:
     ankle_torque_scale: float | None = None
     contact_constraints: str = "penalty"
     multiplier_cap: float = 1e3
+    contact_anchor: str = "plan"
     locked_kp: float = 40.0  # [N m/rad]
     locked_kd: float = 1.0  # [N m s/rad], capped per joint for stability at the sim rate
     dynamics: DynamicsSettings = dataclasses.field(
@@ -157,6 +162,10 @@ class MPCSettings:
             raise WBCError(
                 f"MPC contact_constraints must be one of {', '.join(CONTACT_CONSTRAINTS)}, "
                 f"got {self.contact_constraints!r}"
+            )
+        if self.contact_anchor not in ("plan", "measured"):
+            raise WBCError(
+                f"MPC contact_anchor must be one of plan, measured, got {self.contact_anchor!r}"
             )
         if not self.multiplier_cap > 0:
             raise WBCError(f"MPC multiplier_cap must be > 0, got {self.multiplier_cap!r}")
@@ -480,6 +489,15 @@ class MPC:
                 late.add(side)
         if late:
             self.stats.late_touchdowns += 1
+        # The soles in stance now are held where they are measured, for as long as their
+        # stance lasts in the horizon (``contact_anchor = "measured"``).
+        anchors = {}
+        if s.contact_anchor == "measured":
+            for side in sample0.contacts:
+                if side not in late:
+                    M = data.oMf[self.robot.foot(side).frame_id]
+                    anchors[side] = pin.SE3(M.rotation.copy(), M.translation.copy())
+        continuing = set(anchors)
         for k, (knot, stage) in enumerate(
             zip([*self._knots, self._terminal], self._stages, strict=True)
         ):
@@ -491,7 +509,13 @@ class MPC:
                 contacts = frozenset(sample.contacts) or frozenset({Side.LEFT, Side.RIGHT})
             swinging = frozenset(Side) - contacts
             knot.set_references(sample, swinging)
-            stage.set_contacts(self._contact_set(contacts, sample))
+            cs = self._contact_set(contacts, sample)
+            continuing &= contacts
+            if continuing:
+                placements = dict(cs.placements)
+                placements.update({side: anchors[side] for side in continuing})
+                cs = ContactSet(placements)
+            stage.set_contacts(cs)
 
     def _sample(self, t: float):
         """``plan.sample(t)``, remembered by the exact time: successive re-solves ask for
