@@ -11,6 +11,14 @@ from ._lipm import GRAVITY
 from ._plan import FootState, Footstep, Plan, PlanSample
 from ._planner import DEFAULT_ZMP_MARGIN, PlannerProblem, build_problem, plan
 from ._qp import FAMILIES, PlannerQP, solve_proxqp
+from ._receding import (
+    RecedingPlanner,
+    RecedingSettings,
+    RecedingStats,
+    ReplannedPlan,
+    ReplanResult,
+    WindowQP,
+)
 from ._settings import Gait, Weights
 
 __all__ = [
@@ -25,6 +33,12 @@ __all__ = [
     "PlannerError",
     "PlannerProblem",
     "PlannerQP",
+    "RecedingPlanner",
+    "RecedingSettings",
+    "RecedingStats",
+    "ReplanResult",
+    "ReplannedPlan",
+    "WindowQP",
     "Weights",
     "build_problem",
     "plan",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import bisect
+import copy
 import dataclasses
 import json
 import math
@@ -267,6 +268,35 @@ class Plan:
     def zmp_half_extents(self) -> np.ndarray:
         """Half size of the ZMP box the QP enforced (sole minus margin), shape (2,). [m]"""
         return 0.5 * np.asarray(self.sole_size) - self.zmp_margin
+
+    @property
+    def footholds_xy(self) -> np.ndarray:
+        """Every foothold F[0..M+1] (the two initial feet, then the landings), shape
+        (M + 2, 2). [m]"""
+        return self._footholds
+
+    def landing_time(self, side: Side, t: float) -> float:
+        """When ``side``'s swing in progress at ``t`` lands (``t`` if it is standing). [s]"""
+        swings = self._swings[side]
+        i = bisect.bisect_right(self._swing_lift[side], t) - 1
+        if i >= 0 and t < swings[i].t_land:
+            return swings[i].t_land
+        return float(t)
+
+    def _replaced(self, **arrays: np.ndarray) -> Plan:
+        """A copy with new knot arrays (``com``, ``com_velocity``, ``zmp``,
+        ``zmp_velocity``) and ``footholds``, same gait and schedule (for re-planning)."""
+        out = copy.copy(self)
+        n = self.gait.knots
+        shapes = {"com": (n + 1, 2), "com_velocity": (n + 1, 2), "zmp": (n + 1, 2),
+                  "zmp_velocity": (n, 2), "footholds": self._footholds.shape}
+        for name, value in arrays.items():
+            setattr(out, "_" + {"com": "c", "com_velocity": "cd", "zmp": "z",
+                                "zmp_velocity": "u"}.get(name, name),
+                    _frozen(value, shapes[name]))
+        out.info = dict(self.info, replanned=True)
+        out._build_contacts()
+        return out
 
     def step_lengths(self) -> np.ndarray:
         """Forward displacement of each step from its stance foot, shape (M,). [m]"""
