@@ -80,6 +80,13 @@ class RecedingSettings:
         swing_freeze: a swing target that lands within this time is not moved. [s]
         blend: the references pass from the previous plan to the new one over this
             time (0: they jump to the new plan). [s]
+        dcm_deadband: the window starts from the plan's state at k0 with its DCM
+            moved by the measured DCM error less this dead band, per axis, and the plan's
+            stable mode ζ (which needs no re-plan: its errors decay by themselves). Within
+            the band the re-plan reproduces the current plan and the tracking controller
+            corrects the error as without re-planning; with 0 the walk drifts with every
+            tracking error (measured: G1 at 0.5 m/s, re-planned every knot from the
+            measured CoM, drifted 3 cm sideways in 2 s and fell at 3.3 s). [m]
         warm_start: warm-start ProxSuite with the previous solution and multipliers
             (False: a cold solve every time, for comparison).
         eps_abs: ProxSuite's absolute tolerance.
@@ -90,6 +97,7 @@ class RecedingSettings:
     period: float = 0.1  # [s]
     swing_freeze: float = 0.1  # [s]
     blend: float = 0.2  # [s]
+    dcm_deadband: float = 0.02  # [m]
     warm_start: bool = True
     eps_abs: float = 1e-7
     max_iter: int = 100
@@ -99,6 +107,7 @@ class RecedingSettings:
         _finite("period", self.period, low=0.0, strict=True)
         _finite("swing_freeze", self.swing_freeze, low=0.0)
         _finite("blend", self.blend, low=0.0)
+        _finite("dcm_deadband", self.dcm_deadband, low=0.0)
         _finite("eps_abs", self.eps_abs, low=0.0, strict=True)
         if not isinstance(self.warm_start, bool):
             raise PlannerError(f"warm_start must be True or False, got {self.warm_start!r}")
@@ -122,6 +131,7 @@ class ReplanResult:
         total_ms: wall time of the whole re-plan (build, solve, splice). [ms]
         new_structure: a new solver was set up (first time this window structure came).
         max_violation: largest constraint violation of the solution.
+        dcm_error: measured minus planned DCM at k0, (x, y). [m]
     """
 
     plan: ReplannedPlan
@@ -134,6 +144,7 @@ class ReplanResult:
     total_ms: float
     new_structure: bool
     max_violation: float
+    dcm_error: np.ndarray
 
 
 @dataclasses.dataclass
@@ -277,8 +288,7 @@ class RecedingPlanner:
     def is_replan_knot(self, k: int) -> bool:
         """Whether the walk is re-planned at knot ``k``."""
         return (
-            self.first_knot <= k < self.last_knot
-            and (k - self.first_knot) % self.period_knots == 0
+            self.first_knot <= k < self.last_knot and (k - self.first_knot) % self.period_knots == 0
         )
 
     def replan_times(self) -> np.ndarray:
@@ -304,9 +314,7 @@ class RecedingPlanner:
         w = self._w[k0:ke]  # rows: knots k0 + 1 .. ke
         used = np.flatnonzero(np.any(w != 0.0, axis=0))
         free = tuple(
-            int(i)
-            for i in used
-            if i >= 2 and sch.land_knot[i - 2] - k0 > self.freeze_knots
+            int(i) for i in used if i >= 2 and sch.land_knot[i - 2] - k0 > self.freeze_knots
         )
         mf = len(free)
         nv = nw + mf
@@ -314,9 +322,7 @@ class RecedingPlanner:
         fixed_cols = np.array([i for i in range(footholds.shape[0]) if i not in free], dtype=int)
         free_cols = np.array(free, dtype=int)
         tail_foot = (
-            free[-1] + 1
-            if free and not at_end and free[-1] + 1 < footholds.shape[0]
-            else None
+            free[-1] + 1 if free and not at_end and free[-1] + 1 < footholds.shape[0] else None
         )
         lo_col, hi_col = int(used.min()), int(used.max()) + 1
         # The tail's knots whose cost the window changes: through the stable mode at k_e
@@ -569,6 +575,7 @@ class RecedingPlanner:
         """
         t_start = time.perf_counter()
         s = self.settings
+        com, com_velocity, error = self.initial_state(k0, com, com_velocity)
         qp = self.build(k0, com, com_velocity)
         solver = self._solvers.get(qp.key)
         new = solver is None
@@ -587,7 +594,9 @@ class RecedingPlanner:
                 solver.qp.settings.initial_guess = solver.cold
                 solver.qp.solve()
         except (RuntimeError, ValueError) as e:  # bindings raise these on bad input
-            raise PlannerError(f"ProxSuite could not solve the receding QP at knot {k0}: {e}") from e
+            raise PlannerError(
+                f"ProxSuite could not solve the receding QP at knot {k0}: {e}"
+            ) from e
         solve_ms = 1e3 * (time.perf_counter() - t_solve)
         res = solver.qp.results
         status = str(res.info.status).rsplit(".", 1)[-1]
@@ -620,16 +629,31 @@ class RecedingPlanner:
             total_ms=total_ms,
             new_structure=new,
             max_violation=violation,
+            dcm_error=error,
         )
+
+    def initial_state(
+        self, k0: int, com: np.ndarray, com_velocity: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The window's initial CoM (x, y) and velocity from the measured ones: the plan's
+        state at k0 with its DCM moved by the measured DCM error less the dead band, and
+        the plan's stable mode; also returns the DCM error (x, y). [m, m/s, m]"""
+        omega = self.problem.omega
+        c_plan, cd_plan = self.plan.com[k0], self.plan.com_velocity[k0]
+        xi_plan = c_plan + cd_plan / omega
+        zeta = c_plan - cd_plan / omega
+        measured = np.asarray(com, float)[:2] + np.asarray(com_velocity, float)[:2] / omega
+        error = measured - xi_plan
+        band = self.settings.dcm_deadband
+        xi = xi_plan + np.sign(error) * np.maximum(np.abs(error) - band, 0.0)
+        return 0.5 * (xi + zeta), 0.5 * omega * (xi - zeta), error
 
     def _warm(self, qp: WindowQP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Primal guess from the current plan (the previous solution, shifted); dual
         guesses from the previous solve's multipliers of the same knots and footholds."""
         plan = self.plan
         f = plan.footholds_xy
-        x0 = np.array(
-            [plan.zmp[i[2], i[1]] if i[0] == "z" else f[i[2], i[1]] for i in qp.x_ids]
-        )
+        x0 = np.array([plan.zmp[i[2], i[1]] if i[0] == "z" else f[i[2], i[1]] for i in qp.x_ids])
         y0 = np.zeros(len(qp.eq_ids))
         z0 = np.zeros(len(qp.in_ids))
         if self._last is not None:
@@ -700,9 +724,7 @@ def _blend_coefficients(duration: float) -> np.ndarray:
     )
     for i, head in enumerate(([1.0, 0, 0], [0, 1.0, 0], [0, 0, 0.5])):
         a0, a1, a2 = head
-        rhs = -np.array(
-            [a0 + a1 * t + a2 * t**2, a1 + 2 * a2 * t, 2 * a2]
-        )
+        rhs = -np.array([a0 + a1 * t + a2 * t**2, a1 + 2 * a2 * t, 2 * a2])
         out[i, :3] = head
         out[i, 3:] = np.linalg.solve(m, rhs)
     return out
@@ -818,4 +840,3 @@ class ReplannedPlan:
             cdd = changes["com_acceleration"]
             changes["rcof"] = float(math.hypot(cdd[0], cdd[1]) / GRAVITY)
         return dataclasses.replace(base, **changes)
-

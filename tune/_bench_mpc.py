@@ -31,6 +31,7 @@ class MPCEpisode(NamedTuple):
     controller: Any  # wbc.MPC
     episode: Any  # sim.Episode
     sim_s: float  # [s] wall time inside Backend.step
+    replanning: Any = None  # tune._replan.Replanning when the walk re-planned online
 
 
 class _TimedStep:
@@ -61,6 +62,7 @@ def run_mpc_episode(
     seed: int = 0,
     settings: Any = None,
     progress: Callable[[float, float], None] | None = None,
+    replan: Any = None,
 ) -> MPCEpisode:
     """plan → `wbc.MPC` → `sim.run_episode`, keeping the controller and the simulator time.
 
@@ -78,6 +80,8 @@ def run_mpc_episode(
         seed: the episode seed.
         settings: `wbc.MPCSettings`, or None for the defaults.
         progress: ``progress(t, duration)``, called about a hundred times.
+        replan: a `planner.RecedingSettings` to re-plan the LIPM QP online from the
+            measured CoM (`tune._replan.Replanning`); None (default) plans once.
 
     Raises:
         planner.PlannerError: infeasible plan.
@@ -92,14 +96,20 @@ def run_mpc_episode(
     simulator = Simulator(backend) if isinstance(backend, str) else backend
     plan = planner.plan(robot, gait, weights, mu_max=mu_max)
     mpc = wbc.MPC(robot, plan, settings or wbc.MPCSettings())
+    controller = mpc
+    if replan is not None:
+        from ._replan import make_replanning
+
+        controller = make_replanning(robot, gait, weights, plan, mpc, replan, mu_max=mu_max)
     with sim.make_backend(simulator.value, robot) as b:
         timed = _TimedStep(b.step)
         b.step = timed  # our own backend instance: the runner calls b.step(tau)
         episode = sim.run_episode(
-            b, mpc, duration=float(duration), pushes=tuple(pushes), friction=friction,
+            b, controller, duration=float(duration), pushes=tuple(pushes), friction=friction,
             seed=seed, progress=progress,
         )
-    return MPCEpisode(plan, mpc, episode, timed.total)
+    return MPCEpisode(plan, mpc, episode, timed.total,
+                      controller if replan is not None else None)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,8 +1,10 @@
-"""Planner QP solve time: ProxSuite (dense ProxQP) against OSQP on the paper's 10 s walk."""
+"""Planner QP solve time: ProxSuite (dense ProxQP) against OSQP on the paper's 10 s walk,
+and the receding re-plan (warm ProxSuite against its cold solve and OSQP) on 10 s and 80 s."""
 
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import time
 import warnings
@@ -21,6 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=21,
         help="solves per solver; medians are reported (default 21)",
+    )
+    parser.add_argument(
+        "--long",
+        type=float,
+        default=80.0,
+        help="duration of the long walk of the receding figures [s] (default 80)",
     )
 
 
@@ -115,6 +123,19 @@ def run(args: argparse.Namespace) -> dict:
 
     prox_ms = 1e3 * statistics.median(prox_times)
     osqp_ms = 1e3 * statistics.median(osqp_times)
+    if not (math.isfinite(args.long) and args.long >= gait.duration):
+        raise planner.PlannerError(
+            f"--long must be a duration >= {gait.duration:g} s, got {args.long:g}"
+        )
+    short = _receding(robot, weights, 0.5, gait.duration)
+    long = _receding(robot, weights, 0.5, args.long)
+    receding = {
+        "warm_ms": short["warm_ms"],
+        "replans_per_s": short["replans_per_s"],
+        "warm_ms_long": long["warm_ms"],
+        "replans_per_s_long": long["replans_per_s"],
+        "receding": {f"{short['duration_s']:g}s": short, f"{long['duration_s']:g}s": long},
+    }
     return {
         "robot": robot.name,
         "duration_s": gait.duration,
@@ -137,4 +158,89 @@ def run(args: argparse.Namespace) -> dict:
         "max_violation_proxsuite": max(qp.violations(x_prox).values()),
         "max_violation_osqp": max(qp.violations(x_osqp).values()),
         "repeat": args.repeat,
+        **receding,
+    }
+
+
+#: Perturbation of the measured CoM state at each benchmarked re-plan (seeded): the
+#: re-solve then has work to do (an undisturbed re-plan starts at its optimum).
+_NOISE_POSITION = 0.005  # [m]
+_NOISE_VELOCITY = 0.02  # [m/s]
+
+
+def _receding(robot, weights, velocity: float, duration: float, *, seed: int = 0) -> dict:
+    """Re-plan at every knot of a ``duration`` walk from perturbed states; time the warm
+    re-solve, the cold solve of the same window QP (fresh ProxSuite solver) and OSQP."""
+    import os
+
+    import proxsuite
+
+    import planner
+
+    t_start = min(2.0, duration / 5)
+    gait = planner.Gait(velocity=velocity, duration=duration, t_start_walk=t_start,
+                        t_stop_walk=duration - t_start)
+    t0 = time.perf_counter()
+    problem = planner.build_problem(robot, gait, weights)
+    x, info = planner.solve_proxqp(problem.qp)
+    offline_ms = 1e3 * (time.perf_counter() - t0)
+    plan = planner._planner.plan_from_solution(problem, x)
+    settings = planner.RecedingSettings(dcm_deadband=0.0)
+    receding = planner.RecedingPlanner(problem, plan, settings)
+    rng = np.random.default_rng(seed)
+    warm, total, cold, osqp, iters, diffs, sizes = [], [], [], [], [], [], []
+    failures = 0
+    knots = [k for k in range(gait.knots) if receding.is_replan_knot(k)]
+    for i, k in enumerate(knots):
+        c = receding.plan.com[k] + rng.normal(0.0, _NOISE_POSITION, 2)
+        cd = receding.plan.com_velocity[k] + rng.normal(0.0, _NOISE_VELOCITY, 2)
+        if i % 5 == 0:  # the same window QP, solved cold and by OSQP
+            qp = receding.build(k, *receding.initial_state(k, c, cd)[:2])
+            sizes.append(qp.n)
+            t = time.perf_counter()
+            solver = proxsuite.proxqp.dense.QP(qp.n, qp.A.shape[0], qp.C.shape[0])
+            solver.settings.eps_abs = settings.eps_abs
+            solver.settings.eps_rel = 0.0
+            solver.settings.initial_guess = proxsuite.proxqp.InitialGuess.NO_INITIAL_GUESS
+            solver.init(qp.H, qp.g, qp.A, qp.b, qp.C, qp.l, qp.u)
+            solver.solve()
+            cold.append(time.perf_counter() - t)
+            solve = _osqp(qp, eps=1e-6)
+            t = time.perf_counter()
+            x_osqp = solve()
+            osqp.append(time.perf_counter() - t)
+        result = receding.replan(k, c, cd)
+        if not result.solved:
+            failures += 1
+            continue
+        warm.append(result.solve_ms)
+        total.append(result.total_ms)
+        iters.append(result.iterations)
+        if i % 5 == 0 and x_osqp is not None:
+            x_cold = np.array(solver.results.x)
+            diffs.append(float(np.abs(x_cold - x_osqp).max()))
+    warm_ms = statistics.median(warm)
+    cold_ms = 1e3 * statistics.median(cold)
+    osqp_ms = 1e3 * statistics.median(osqp)
+    return {
+        "duration_s": duration,
+        "knots": gait.knots,
+        "offline_variables": problem.qp.n,
+        "offline_cold_ms": offline_ms,
+        "offline_status": info.status,
+        "window_s": settings.window,
+        "window_variables_median": float(np.median(sizes)),
+        "replans": len(knots),
+        "replan_failures": failures,
+        "structures": receding.stats.structures,
+        "warm_ms": warm_ms,
+        "warm_iterations_median": float(np.median(iters)),
+        "replan_total_ms": statistics.median(total),
+        "replans_per_s": 1e3 / statistics.median(total),
+        "cold_window_ms": cold_ms,
+        "osqp_window_ms": osqp_ms,
+        "warm_speedup_vs_cold": cold_ms / warm_ms,
+        "warm_speedup_vs_osqp": osqp_ms / warm_ms,
+        "max_solution_difference_osqp": max(diffs) if diffs else math.nan,
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
     }

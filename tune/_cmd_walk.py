@@ -88,6 +88,29 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
     return wbc.MPCSettings(multiple_shooting=shooting, **extra)
 
 
+def replan_settings_from_args(args: argparse.Namespace) -> Any:
+    """`planner.RecedingSettings` from ``--replan`` / ``--replan-period`` (None: no re-plan).
+
+    Raises:
+        TuneError: ``--replan-period`` without ``--replan``, or not > 0.
+    """
+    period = getattr(args, "replan_period", None)
+    if not getattr(args, "replan", False):
+        if period is not None:
+            raise TuneError("--replan-period needs --replan")
+        return None
+    import planner
+
+    if period is None:
+        return planner.RecedingSettings()
+    if not (math.isfinite(period) and period > 0):
+        raise TuneError(
+            f"bad --replan-period {period:g}: must be > 0 s, a multiple of the planner knot "
+            "(e.g. 0.1 or 0.5)"
+        )
+    return planner.RecedingSettings(period=period)
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     from ._cmd_plan import add_weight_arguments
 
@@ -118,6 +141,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sim", default="pybullet", help="simulator: pybullet or mujoco")
     p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     add_mpc_arguments(p)
+    p.add_argument("--replan", action="store_true",
+                   help="re-plan the LIPM QP online from the measured CoM (receding window, "
+                   "planner.RecedingSettings); default: plan once, as the paper")
+    p.add_argument("--replan-period", type=float, default=None, metavar="S",
+                   help="with --replan: seconds between re-plans, a multiple of the planner "
+                   "knot 0.1 s (default 0.1: every knot; 0.5: every step)")
     p.add_argument("--out", type=Path, default=Path("runs/walk"), help="output directory")
     p.add_argument("--no-figures", action="store_true", help="write the log only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -179,6 +208,12 @@ def run(args: argparse.Namespace) -> int:
     weights = weights_from_args(args)
     gait = gait_from_args(args)
     settings = mpc_settings_from_args(args)
+    replan = replan_settings_from_args(args)
+    if replan is not None:
+        k = round(replan.period / gait.dt)
+        if k < 1 or abs(replan.period - k * gait.dt) > 1e-9:
+            raise TuneError(f"bad --replan-period {replan.period:g}: must be a whole multiple "
+                            f"of the planner knot {gait.dt:g} s (e.g. 0.1 or 0.5)")
 
     with tqdm(total=round(args.duration, 3), unit="s", desc="walk", disable=None,
               file=sys.stderr, bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<"
@@ -190,7 +225,7 @@ def run(args: argparse.Namespace) -> int:
         result = run_mpc_episode(
             robot, gait, weights, duration=args.duration, pushes=pushes,
             friction=args.friction, backend=simulator, mu_max=args.mu_max, seed=args.seed,
-            settings=settings, progress=progress,
+            settings=settings, progress=progress, replan=replan,
         )
     plan, episode, stats = result.plan, result.episode, result.controller.stats
     parts = tracking_cost(episode, plan, gait, args.duration)
@@ -221,6 +256,8 @@ def run(args: argparse.Namespace) -> int:
              "late_touchdowns": stats.late_touchdowns},
         files=[str(f) for f in files],
     )
+    if result.replanning is not None:
+        summary["replan"] = result.replanning.summary()
     files[2].write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))
@@ -236,5 +273,10 @@ def run(args: argparse.Namespace) -> int:
           f"(ground μ {args.friction:g})")
     print(f"time      {episode.wall_s:.1f} s wall, RTF {summary['rtf']:.2f}; "
           f"{stats.solves} solves, {stats.failures} failed")
+    if "replan" in summary:
+        rp = summary["replan"]
+        print(f"replan    {rp['replans']} re-plans, {rp['failures']} failed, median "
+              f"{rp['median_solve_ms']:.2f} ms; footholds moved up to "
+              f"{rp['max_foothold_change']:.3f} m")
     print("files     " + ", ".join(summary["files"]))
     return 0

@@ -349,6 +349,7 @@ class WalkObjective:
                 controller=s.controller,
                 controller_settings=s.controller_settings,
                 timeout=s.timeout,
+                replan=planner.RecedingSettings() if s.replan else None,
             )
         except planner.PlannerError as e:
             return failed(EvalStatus.PLAN_INFEASIBLE, str(e))

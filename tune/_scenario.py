@@ -21,6 +21,7 @@ TOML layout (every key optional except ``name`` and ``duration``)::
     calls = 30
     initial_points = 10
     timeout = 1800.0          # [s] wall time allowed to one evaluation
+    replan = false            # re-plan the LIPM QP online from the measured CoM (MPC only)
 
     [gait]                    # passed to planner.Gait(**gait)
     [controller_settings]     # passed to the controller's settings
@@ -455,6 +456,9 @@ class Scenario:
             (the start point counts as one).
         timeout: wall time one evaluation may take before it is scored as a fall. [s]
         objective: what an evaluation computes (see `ObjectiveSpec`).
+        replan: re-plan the LIPM QP online from the measured CoM during each walk
+            (`planner.RecedingPlanner` with its default settings); False, the paper's
+            plan-once mode, by default.
     """
 
     name: str
@@ -478,6 +482,7 @@ class Scenario:
     initial_points: int = 10
     timeout: float = 1800.0  # [s]
     objective: ObjectiveSpec = dataclasses.field(default_factory=ObjectiveSpec)
+    replan: bool = False
 
     def __post_init__(self) -> None:
         if not _string(self.name, "name"):
@@ -529,6 +534,9 @@ class Scenario:
         if initial < 1:
             raise _FieldError("initial_points", f"must be >= 1, got {initial}")
         object.__setattr__(self, "timeout", _positive(_number(self.timeout, "timeout"), "timeout"))
+        _boolean(self.replan, "replan")
+        if self.replan and self.controller is not ControllerKind.MPC:
+            raise _FieldError("replan", "needs controller = 'mpc' (the PD controller has no plan)")
         if not isinstance(self.objective, ObjectiveSpec):
             raise _FieldError("objective", f"expected an ObjectiveSpec, got {self.objective!r}")
         for key in self.objective.minimum:
@@ -591,6 +599,8 @@ class Scenario:
             "weights": self.weights.to_dict(),
             "objective": self.objective.to_dict(),
         }
+        if self.replan:  # written only when on: scenarios of the paper's mode are unchanged
+            d["replan"] = True
         return d
 
 
@@ -609,6 +619,7 @@ _SCALARS: dict[str, Callable[[Any, str], Any]] = {
     "calls": _integer,
     "initial_points": _integer,
     "timeout": _number,
+    "replan": _boolean,
 }
 _TABLES = ("gait", "controller_settings", "pushes", "weights", "objective")
 

@@ -122,6 +122,7 @@ def run_walk(
     controller_settings: Mapping[str, Any] | None = None,
     timeout: float | None = None,
     out: str | Path | None = None,
+    replan: Any = None,
 ) -> WalkResult:
     """Plan a walk with ``weights``, close the loop with the controller, simulate it.
 
@@ -140,6 +141,8 @@ def run_walk(
         timeout: wall-time budget of the episode; past it `EvaluationTimeout` is raised. [s]
         out: if given, a directory to write ``plan.json``, ``episode.npz`` and
             ``summary.json`` into.
+        replan: a `planner.RecedingSettings` to re-plan the LIPM QP online from the
+            measured CoM (MPC only); None (default, the paper's mode) plans once.
 
     Returns:
         (plan, episode).
@@ -159,6 +162,12 @@ def run_walk(
     simulator = Simulator(backend) if isinstance(backend, str) else backend
     plan = planner.plan(robot, gait, weights, mu_max=mu_max)
     ctrl = _controller(kind, robot, plan, dict(controller_settings or {}))
+    if replan is not None:
+        if kind is not ControllerKind.MPC:
+            raise TuneError("replan needs the walking MPC (controller = 'mpc')")
+        from ._replan import make_replanning
+
+        ctrl = make_replanning(robot, gait, weights, plan, ctrl, replan, mu_max=mu_max)
     if timeout is not None:
         ctrl = _Deadline(ctrl, timeout)
     with sim.make_backend(simulator.value, robot) as b:
