@@ -68,6 +68,9 @@ from ._settings import _finite
 
 _log = logging.getLogger(__name__)
 
+#: Weight of the squared translation of the tail (per axis). [1/m²]
+TAIL_SHIFT_REGULARIZATION = 1e-2
+
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class RecedingSettings:
@@ -153,6 +156,7 @@ class RecedingStats:
 
     replans: int = 0
     failures: int = 0
+    cold_retries: int = 0
     structures: int = 0
     iterations: int = 0
     solve_ms: list[float] = dataclasses.field(default_factory=list)
@@ -163,6 +167,7 @@ class RecedingStats:
         return {
             "replans": self.replans,
             "failures": self.failures,
+            "cold_retries": self.cold_retries,
             "structures": self.structures,
             "iterations": self.iterations,
             "median_solve_ms": med(self.solve_ms),
@@ -179,6 +184,7 @@ class WindowQP:
         key: the structure key (equal keys: equal H, A, C).
         k0, nw: first knot and number of intervals.
         free: global indices of the free footholds.
+        tail_footholds: the footholds after the window, translated with the tail.
         x_ids, eq_ids, in_ids: what each variable and row is, for warm starts.
         rows: the rows of each constraint family in C (``zmp``, ``friction``,
             ``reachability``).
@@ -197,6 +203,7 @@ class WindowQP:
     k0: int
     nw: int
     free: tuple[int, ...]
+    tail_footholds: tuple[int, ...]
     x_ids: tuple
     eq_ids: tuple
     in_ids: tuple
@@ -317,7 +324,11 @@ class RecedingPlanner:
             int(i) for i in used if i >= 2 and sch.land_knot[i - 2] - k0 > self.freeze_knots
         )
         mf = len(free)
-        nv = nw + mf
+        # Not at the end: a translation s of the tail per axis (the LIPM and eq. (1) are
+        # invariant to translations, so a translated tail is as feasible as the tail).
+        ns = 0 if at_end else 1
+        nv = nw + mf + ns
+        js_s = nw + mf  # the translation's index in an axis block
         footholds = plan.footholds_xy
         fixed_cols = np.array([i for i in range(footholds.shape[0]) if i not in free], dtype=int)
         free_cols = np.array(free, dtype=int)
@@ -330,6 +341,10 @@ class RecedingPlanner:
         n_tail = 0 if at_end else min(n_total - ke, self._tail_knots)
         w_tail = self._w[ke : ke + n_tail]  # rows: knots ke + 1 .. ke + n_tail
         tail_zmp = np.flatnonzero(np.any(w_tail[:, free_cols] != 0.0, axis=1)) if mf else []
+        # Footholds of the tail (translated with it): after the window's last one.
+        tail_cols = np.arange(hi_col if not free else free[-1] + 1, footholds.shape[0])
+        shift = np.zeros(footholds.shape[0])
+        shift[tail_cols] = 1.0
         key = (
             nw,
             at_end,
@@ -364,18 +379,22 @@ class RecedingPlanner:
             row_xi0 = np.zeros(2 * nv)
             row_xi0[a * nv : a * nv + nw] = m_xi[0, 1:]
             rhs_xi0 = xi0 - m_xi[0, 0] * z0
+            gxi = np.hstack([gxi, np.zeros((nw, mf + ns))])
             if not at_end:
-                # ξ_nw = ξ_plan(k_e) instead of the rest condition ξ_N = z_N.
+                # ξ_nw = ξ_plan(k_e) + s instead of the rest condition ξ_N = z_N.
                 gxi[:, nw - 1] -= tail_pow
+                gxi[:, js_s] = tail_pow
                 xi_c = xi_c + tail_pow * xi_plan[a]
                 row_xi0[a * nv + nw - 1] -= powers[nw]
+                row_xi0[a * nv + js_s] = powers[nw]
                 rhs_xi0 -= powers[nw] * xi_plan[a]
-            gzeta = m_zeta[1:, 1:]
+            gzeta = np.hstack([m_zeta[1:, 1:], np.zeros((nw, mf + ns))])
             zeta_c = powers[1:] * zeta0 + m_zeta[1:, 0] * z0
             c0 = 0.5 * (xi_c + zeta_c)
             cd0 = 0.5 * omega * (xi_c - zeta_c)
             gc = 0.5 * (gxi + gzeta)
             gcd = 0.5 * omega * (gxi - gzeta)
+            eye_z = np.eye(nw, nv)  # the ZMP knots of the axis block
             axes.append((c0, cd0, gc, gcd))
             zeta_end.append((zeta_c[-1], gzeta[-1]))
             ref0 = w[:, fixed_cols] @ footholds[fixed_cols, a]
@@ -393,22 +412,23 @@ class RecedingPlanner:
                 if CENTERED_REST:
                     r3 = np.zeros(2 * nv)
                     r3[a * nv + nw - 1] = 1.0
-                    r3[a * nv + nw : (a + 1) * nv] = -ref_p[nw - 1]
+                    r3[a * nv + nw : a * nv + nw + mf] = -ref_p[nw - 1]
                     eq_rows.append(r3)
                     eq_rhs.append(ref0[nw - 1])
                     eq_ids.append(("centre", a))
             else:
                 r2 = np.zeros(2 * nv)
                 r2[a * nv + nw - 1] = 1.0
+                r2[a * nv + js_s] = -1.0
                 eq_rows.append(r2)
                 eq_rhs.append(z_plan[ke, a])
                 eq_ids.append(("zend", a))
             # The cost of eq. (1) on the window's knots (as `planner._qp.build_qp`).
-            jv = np.hstack([gcd, np.zeros((nw, mf))])
+            jv = gcd
             rv = cd0 - (self._vref[k0 + 1 : ke + 1] if a == 0 else 0.0)
-            jz = np.hstack([np.eye(nw), -ref_p])
+            jz = np.hstack([np.eye(nw), -ref_p, np.zeros((nw, ns))])
             rz = -ref0
-            jm = k2g * np.hstack([gc - np.eye(nw), np.zeros((nw, mf))])
+            jm = k2g * (gc - eye_z)
             rm = k2g * c0
             hb = alpha[a] * jv.T @ jv + beta[a] * jz.T @ jz + gamma[a] * jm.T @ jm
             gb = alpha[a] * jv.T @ rv + beta[a] * jz.T @ rz + gamma[a] * jm.T @ rm
@@ -419,8 +439,9 @@ class RecedingPlanner:
             gb[:nw] += U_REGULARIZATION * du.T @ du0
             d, d0 = self._steps(free, footholds[:, a])
             nominal = np.zeros(mf) if a == 0 else self._sign[free_cols] * wnom
-            hb[nw:, nw:] += STEP_REGULARIZATION * d.T @ d
-            gb[nw:] += STEP_REGULARIZATION * d.T @ (d0 - nominal)
+            pb = slice(nw, nw + mf)
+            hb[pb, pb] += STEP_REGULARIZATION * d.T @ d
+            gb[pb] += STEP_REGULARIZATION * d.T @ (d0 - nominal)
             if n_tail:
                 # The exact change of the tail's cost: its CoM moves by the stable mode's
                 # change at k_e, ½ a^j Δζ (velocity −½ ω a^j Δζ), its ZMP is fixed, its
@@ -430,7 +451,9 @@ class RecedingPlanner:
                 decay = np.exp(-omega * dt * np.arange(1, n_tail + 1))
                 kt = np.arange(ke + 1, ke + n_tail + 1)
                 ct, cdt, zt = plan.com[kt, a], plan.com_velocity[kt, a], z_plan[kt, a]
-                jzeta = np.hstack([ze_row, np.zeros(mf)])  # Δζ = jzeta @ x_a + (ze_c − ζ_old)
+                # Δζ = ζ_end − (ζ_old + s) = jzeta @ x_a + (ze_c − ζ_old)
+                jzeta = ze_row.copy()
+                jzeta[js_s] -= 1.0
                 dz0 = ze_c - zeta_old
                 jv_t = np.outer(-0.5 * omega * decay, jzeta)
                 rv_t = cdt - (self._vref[kt] if a == 0 else 0.0) - 0.5 * omega * decay * dz0
@@ -438,7 +461,14 @@ class RecedingPlanner:
                 rm_t = k2g * (ct - zt + 0.5 * decay * dz0)
                 hb += alpha[a] * jv_t.T @ jv_t + gamma[a] * jm_t.T @ jm_t
                 gb += alpha[a] * jv_t.T @ rv_t + gamma[a] * jm_t.T @ rm_t
-                jz_t = np.hstack([np.zeros((n_tail, nw)), -w_tail[:, free_cols]])
+                # z + s − W (F + s·shift), W's rows summing to 1.
+                jz_t = np.hstack(
+                    [
+                        np.zeros((n_tail, nw)),
+                        -w_tail[:, free_cols],
+                        (1.0 - w_tail @ shift)[:, None],
+                    ]
+                )
                 rz_t = zt - w_tail[:, fixed_cols] @ footholds[fixed_cols, a]
                 hb += beta[a] * jz_t.T @ jz_t
                 gb += beta[a] * jz_t.T @ rz_t
@@ -446,10 +476,15 @@ class RecedingPlanner:
                 # The tail foothold's step regularization: its displacement from p_last.
                 nominal_t = 0.0 if a == 0 else self._sign[tail_foot] * wnom
                 js = np.zeros(nv)
-                js[-1] = -1.0
+                js[nw + mf - 1] = -1.0
+                js[js_s] = 1.0
                 rs = footholds[tail_foot, a] - nominal_t
                 hb += STEP_REGULARIZATION * np.outer(js, js)
                 gb += STEP_REGULARIZATION * js * rs
+            if ns:
+                # Eq. (1) hardly prices a translation of the whole remaining walk; keep it
+                # well-posed (warm and cold solves otherwise drift apart along it).
+                hb[js_s, js_s] += TAIL_SHIFT_REGULARIZATION
             h[sl, sl] = 2.0 * hb
             g[sl] = 2.0 * gb
 
@@ -459,7 +494,7 @@ class RecedingPlanner:
             ref0 = w[:, fixed_cols] @ footholds[fixed_cols, a]
             row = np.zeros((nw, 2 * nv))
             row[:, a * nv : a * nv + nw] = np.eye(nw)
-            row[:, a * nv + nw : (a + 1) * nv] = -w[:, free_cols]
+            row[:, a * nv + nw : a * nv + nw + mf] = -w[:, free_cols]
             rows_c.append(row)
             lo.append(-self._half[a] + ref0)
             hi.append(self._half[a] + ref0)
@@ -470,7 +505,8 @@ class RecedingPlanner:
             kt = ke + 1 + np.asarray(tail_zmp)
             for a in range(2):
                 row = np.zeros((n_tz, 2 * nv))
-                row[:, a * nv + nw : (a + 1) * nv] = w_tail[tail_zmp][:, free_cols]
+                row[:, a * nv + nw : a * nv + nw + mf] = w_tail[tail_zmp][:, free_cols]
+                row[:, a * nv + js_s] = -(1.0 - w_tail[tail_zmp] @ shift)
                 fixed_part = w_tail[tail_zmp][:, fixed_cols] @ footholds[fixed_cols, a]
                 rows_c.append(row)
                 lo.append(z_plan[kt, a] - fixed_part - self._half[a])
@@ -486,7 +522,7 @@ class RecedingPlanner:
             r0 = np.zeros(nw)
             for a in range(2):
                 c0, _, gc, _ = axes[a]
-                row[:, a * nv : a * nv + nw] = cs[a] * k2g * (gc - np.eye(nw))
+                row[:, a * nv : (a + 1) * nv] = cs[a] * k2g * (gc - np.eye(nw, nv))
                 r0 += cs[a] * k2g * c0
             rows_c.append(row)
             lo.append(-bound - r0)
@@ -499,7 +535,7 @@ class RecedingPlanner:
             d, d0 = self._steps(free, footholds[:, a])
             if mf:
                 row = np.zeros((mf, 2 * nv))
-                row[:, a * nv + nw : (a + 1) * nv] = d
+                row[:, a * nv + nw : a * nv + nw + mf] = d
                 lo_a, hi_a = self._step_box(a, free_cols, gait, wmin, wmax)
                 rows_c.append(row)
                 lo.append(lo_a - d0)
@@ -509,7 +545,8 @@ class RecedingPlanner:
             if tail_foot is not None:
                 # The first tail foothold stays reachable from the last free one.
                 row = np.zeros((1, 2 * nv))
-                row[0, (a + 1) * nv - 1] = -1.0
+                row[0, a * nv + nw + mf - 1] = -1.0
+                row[0, a * nv + js_s] = 1.0
                 lo_t, hi_t = self._step_box(a, np.array([tail_foot]), gait, wmin, wmax)
                 rows_c.append(row)
                 lo.append(lo_t - footholds[tail_foot, a])
@@ -518,7 +555,9 @@ class RecedingPlanner:
                 n_reach += 1
         rows["reachability"] = slice(start, start + n_reach)
         x_ids = tuple(
-            [("z", a, k) for k in range(k0 + 1, ke + 1)] + [("p", a, i) for i in free]
+            [("z", a, k) for k in range(k0 + 1, ke + 1)]
+            + [("p", a, i) for i in free]
+            + [("s", a)] * ns
             for a in range(2)
         )
         return WindowQP(
@@ -533,6 +572,7 @@ class RecedingPlanner:
             k0=k0,
             nw=nw,
             free=free,
+            tail_footholds=tuple(int(i) for i in tail_cols) if not at_end else (),
             x_ids=x_ids[0] + x_ids[1],
             eq_ids=tuple(eq_ids),
             in_ids=tuple(in_ids),
@@ -597,15 +637,20 @@ class RecedingPlanner:
             raise PlannerError(
                 f"ProxSuite could not solve the receding QP at knot {k0}: {e}"
             ) from e
+        ok, status, x, violation = self._check(solver, qp)
+        iterations = int(solver.qp.results.info.iter)
+        if not ok and s.warm_start:
+            # A warm start can mislead ProxQP's infeasibility detection (seen once in
+            # about 30 re-plans from noisy states, where the cold solve succeeds): retry cold.
+            solver.qp.settings.initial_guess = solver.cold
+            solver.qp.solve()
+            ok, status, x, violation = self._check(solver, qp)
+            iterations += int(solver.qp.results.info.iter)
+            self.stats.cold_retries += 1
         solve_ms = 1e3 * (time.perf_counter() - t_solve)
         res = solver.qp.results
-        status = str(res.info.status).rsplit(".", 1)[-1]
-        x = np.array(res.x)
-        ok = status == "PROXQP_SOLVED" and bool(np.all(np.isfinite(x)))
-        violation = max(qp.violations(x).values()) if ok else math.inf
-        ok = ok and violation <= FEASIBILITY_TOLERANCE
         self.stats.replans += 1
-        self.stats.iterations += int(res.info.iter)
+        self.stats.iterations += iterations
         if ok:
             self._last = (qp, x, np.array(res.y), np.array(res.z))
             previous = self.reference
@@ -624,13 +669,22 @@ class RecedingPlanner:
             status=status,
             knot=k0,
             window=qp.nw,
-            iterations=int(res.info.iter),
+            iterations=iterations,
             solve_ms=solve_ms,
             total_ms=total_ms,
             new_structure=new,
             max_violation=violation,
             dcm_error=error,
         )
+
+    @staticmethod
+    def _check(solver: _Solver, qp: WindowQP) -> tuple[bool, str, np.ndarray, float]:
+        res = solver.qp.results
+        status = str(res.info.status).rsplit(".", 1)[-1]
+        x = np.array(res.x)
+        ok = status == "PROXQP_SOLVED" and bool(np.all(np.isfinite(x)))
+        violation = max(qp.violations(x).values()) if ok else math.inf
+        return ok and violation <= FEASIBILITY_TOLERANCE, status, x, violation
 
     def initial_state(
         self, k0: int, com: np.ndarray, com_velocity: np.ndarray
@@ -653,7 +707,12 @@ class RecedingPlanner:
         guesses from the previous solve's multipliers of the same knots and footholds."""
         plan = self.plan
         f = plan.footholds_xy
-        x0 = np.array([plan.zmp[i[2], i[1]] if i[0] == "z" else f[i[2], i[1]] for i in qp.x_ids])
+        x0 = np.array(
+            [
+                plan.zmp[i[2], i[1]] if i[0] == "z" else f[i[2], i[1]] if i[0] == "p" else 0.0
+                for i in qp.x_ids
+            ]
+        )
         y0 = np.zeros(len(qp.eq_ids))
         z0 = np.zeros(len(qp.in_ids))
         if self._last is not None:
@@ -670,25 +729,33 @@ class RecedingPlanner:
         plan, omega = self.plan, self.problem.omega
         k0, nw = qp.k0, qp.nw
         ke = k0 + nw
-        nv = nw + len(qp.free)
+        mf = len(qp.free)
+        nv = qp.n // 2
         c = np.array(plan.com)
         cd = np.array(plan.com_velocity)
         z = np.array(plan.zmp)
         f = np.array(plan.footholds_xy)
         c[k0] = np.asarray(com, float)[:2]
         cd[k0] = np.asarray(com_velocity, float)[:2]
+        shifts = np.zeros(2)
         for a in range(2):
             xa = x[a * nv : (a + 1) * nv]
             za = xa[:nw]
             c0, cd0, gc, gcd = qp.axes[a]
-            c[k0 + 1 : ke + 1, a] = c0 + gc @ za
-            cd[k0 + 1 : ke + 1, a] = cd0 + gcd @ za
+            c[k0 + 1 : ke + 1, a] = c0 + gc @ xa
+            cd[k0 + 1 : ke + 1, a] = cd0 + gcd @ xa
             z[k0 + 1 : ke + 1, a] = za
-            f[list(qp.free), a] = xa[nw:]
+            f[list(qp.free), a] = xa[nw : nw + mf]
+            if nv > nw + mf:  # the tail, translated by s
+                s_a = xa[nw + mf]
+                z[ke + 1 :, a] += s_a
+                f[qp.tail_footholds, a] += s_a
+                shifts[a] = s_a
         if ke < self.n:
-            # Same DCM from k_e on; the stable mode's change decays as a^j.
-            zeta_old = plan.com[ke:] - plan.com_velocity[ke:] / omega
-            xi = plan.com[ke:] + plan.com_velocity[ke:] / omega
+            # The DCM from k_e on: the tail's, translated; the stable mode's change decays
+            # as a^j.
+            zeta_old = plan.com[ke:] - plan.com_velocity[ke:] / omega + shifts
+            xi = plan.com[ke:] + plan.com_velocity[ke:] / omega + shifts
             zeta_new_ke = c[ke] - cd[ke] / omega
             decay = np.exp(-omega * self.dt * np.arange(self.n + 1 - ke))[:, None]
             zeta = zeta_old + decay * (zeta_new_ke - zeta_old[0])
