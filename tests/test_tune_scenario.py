@@ -20,6 +20,8 @@ PRESET_NAMES = [
     "s3-push",
     "s3-slip",
     "s3-push-slip",
+    "s2-random",
+    "s2-random-heldout",
 ]
 
 

@@ -324,15 +324,26 @@ class WalkObjective:
 
         s = self.scenario
         t0 = time.perf_counter()
+        pushes, friction, disturbance = s.pushes, s.friction, None
+        if s.random is not None:
+            # The episode's draw depends on its seed only (common random numbers).
+            disturbance = s.random.draw(seed)
+            pushes = (*s.pushes, *disturbance.pushes)
+            if disturbance.friction is not None:
+                friction = disturbance.friction
+        extra = {} if disturbance is None else {"disturbance": disturbance.to_dict()}
 
         def failed(status: EvalStatus, message: str) -> Evaluation:
             _log.info("evaluation %s failed (%s): %s", weights, status.value, message)
-            return Evaluation.failure(
-                status,
-                fall_cost=self.fall_cost,
-                seed=seed,
-                wall_time=time.perf_counter() - t0,
-                message=message,
+            return dataclasses.replace(
+                Evaluation.failure(
+                    status,
+                    fall_cost=self.fall_cost,
+                    seed=seed,
+                    wall_time=time.perf_counter() - t0,
+                    message=message,
+                ),
+                info=dict(extra),
             )
 
         try:
@@ -341,8 +352,8 @@ class WalkObjective:
                 s.make_gait(),
                 s.weights.to_planner(weights),
                 duration=s.duration,
-                pushes=s.pushes,
-                friction=s.friction,
+                pushes=pushes,
+                friction=friction,
                 backend=s.backend,
                 mu_max=s.mu_max,
                 seed=seed,
@@ -350,6 +361,7 @@ class WalkObjective:
                 controller_settings=s.controller_settings,
                 timeout=s.timeout,
                 replan=planner.RecedingSettings() if s.replan else None,
+                disturbance=disturbance,
             )
         except planner.PlannerError as e:
             return failed(EvalStatus.PLAN_INFEASIBLE, str(e))
@@ -359,7 +371,8 @@ class WalkObjective:
             # Simulator or controller blow-ups: scored as a fall, never an exception.
             return failed(EvalStatus.SIM_ERROR, f"{type(e).__name__}: {e}")
         try:
-            return self._score(result, weights, seed, time.perf_counter() - t0)
+            ev = self._score(result, weights, seed, time.perf_counter() - t0)
+            return dataclasses.replace(ev, info={**ev.info, **extra}) if extra else ev
         except TuneError as e:
             return failed(EvalStatus.SIM_ERROR, str(e))
 

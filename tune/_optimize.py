@@ -28,9 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from ._bo import BayesianOptimizer
+from ._bo import make_optimizer
+from ._episodes import run_evaluations
 from ._errors import TuneError
-from ._executors import EvaluationPool, PendingEvaluation, run_batch
+from ._executors import EvaluationPool, PendingEvaluation
 from ._objective import Evaluation, Objective, evaluation_seed, make_objective
 from ._scenario import ControllerKind, ObjectiveKind, Scenario, scenario_from_dict
 from ._store import DB_NAME, TMP_SUFFIX, Record, RunStore
@@ -95,6 +96,12 @@ class OptimizeResult:
 
     def best_record(self) -> Record:
         return next(r for r in self.history if r.call == self.best_call)
+
+    @property
+    def falls(self) -> tuple[int, int]:
+        """(episodes that fell, episodes run) over the whole run."""
+        outcomes = [f for r in self.history for f in episode_falls(r)]
+        return sum(outcomes), len(outcomes)
 
 
 def optimize(
@@ -262,7 +269,9 @@ def _loop(
     callback: Callable[[Progress], None] | None,
 ) -> tuple[float, float]:
     """The BO loop; returns (optimizer seconds, evaluation seconds) of this session."""
-    bo = BayesianOptimizer(scenario.weights, initial_points=initial_points, seed=seed)
+    bo = make_optimizer(
+        scenario.weights, initial_points=initial_points, seed=seed, safe=scenario.safe
+    )
     by_batch: dict[int, list[Record]] = {}
     for r in store.records():
         by_batch.setdefault(r.batch, []).append(r)
@@ -330,11 +339,27 @@ def _loop(
                 _log.warning("call %d: %s (attempt %d): %s", it.call, kind, attempt, message)
                 store.log_event(it.call, attempt, kind, message)
 
-            run_batch(pool, objective, todo, on_finished=finished, on_worker_death=died)
-        bo.tell(points, [done[c].cost for c in calls])
+            run_evaluations(
+                pool,
+                objective,
+                todo,
+                scenario,
+                run_seed=seed,
+                on_finished=finished,
+                on_worker_death=died,
+            )
+        bo.tell(points, [done[c].cost for c in calls], [episode_falls(done[c]) for c in calls])
         next_call += n
         batch += 1
     return bo.seconds, eval_seconds
+
+
+def episode_falls(record: Record) -> list[bool]:
+    """The fall of each episode of a finished evaluation (one for a single-episode call)."""
+    episodes = (record.info or {}).get("episodes")
+    if episodes:
+        return [bool(e["fell"]) for e in episodes]
+    return [bool(record.fell)]
 
 
 def pool_break(calls) -> str:

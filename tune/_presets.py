@@ -8,7 +8,8 @@ tune (β, γ) with α = 1, and the six per-axis weights, from β = γ = 1000.
 
 from __future__ import annotations
 
-from ._scenario import PushSpec, Scenario, WeightSpace
+from ._disturbance import DisturbanceSpec, PushDistribution
+from ._scenario import ObjectiveSpec, PushSpec, Scenario, WeightSpace
 
 __all__ = ["PRESETS", "preset_names"]
 
@@ -31,6 +32,20 @@ S2_PUSHES = (
     PushSpec(force=(50.0, 75.0, 0.0), start=3.1, duration=0.2),
     PushSpec(force=(-75.0, -65.0, 0.0), start=6.1, duration=0.2),
 )
+
+
+#: Scenario 2 as a distribution (issue 16): two pushes of 20-75 N in any horizontal
+#: direction, each starting anywhere in 3-7 s, 0.2 s long, on a ground of friction
+#: 0.1-0.8 (the planner assumes 0.4); K = 8 episodes per evaluation, CVaR of the worst 20 %.
+S2_RANDOM = DisturbanceSpec(
+    pushes=PushDistribution(
+        count=(2, 2), force=(20.0, 75.0), direction=None, start=(3.0, 7.0), duration=(0.2, 0.2)
+    ),
+    friction=(0.1, 0.8),
+)
+S2_RANDOM_EPISODES = 8
+#: Seed of the held-out twin of s2-random: other draws of the same distribution.
+HELDOUT_SEED = 1
 
 
 def _two(start_beta: float = 1000.0, start_gamma: float = 1000.0) -> WeightSpace:
@@ -111,6 +126,23 @@ def _build() -> dict[str, Scenario]:
                 f"0 <= beta, gamma <= 1000); {text}",
                 _six(),
                 **kwargs,
+            )
+        )
+    for name, seed, text in (
+        ("s2-random", 0, "tune on"),
+        ("s2-random-heldout", HELDOUT_SEED, "held-out draws (seed 1) of"),
+    ):
+        presets.append(
+            _scenario(
+                name,
+                f"scenario 2 as a distribution: {text} two pushes 20-75 N, any direction, "
+                "start 3-7 s, 0.2 s; friction 0.1-0.8 (planner at 0.4); "
+                f"{S2_RANDOM_EPISODES} episodes per evaluation, objective cvar:0.2",
+                _two(),
+                random=S2_RANDOM,
+                episodes=S2_RANDOM_EPISODES,
+                objective=ObjectiveSpec(aggregate="cvar:0.2"),
+                seed=seed,
             )
         )
     return {s.name: s for s in presets}

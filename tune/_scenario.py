@@ -22,6 +22,12 @@ TOML layout (every key optional except ``name`` and ``duration``)::
     initial_points = 10
     timeout = 1800.0          # [s] wall time allowed to one evaluation
     replan = false            # re-plan the LIPM QP online from the measured CoM (MPC only)
+    episodes = 1              # K episodes per evaluation (with [random]: common random numbers)
+    objective = "mean"        # aggregate of the K episode costs: "mean", "cvar:A", "worst"
+                              # (this string form, or `aggregate` in the [objective] table)
+    safe = 0.2                # safe exploration: propose only points with P(fall) < 0.2
+
+    [random]                  # disturbances as distributions (see tune._disturbance)
 
     [gait]                    # passed to planner.Gait(**gait)
     [controller_settings]     # passed to the controller's settings
@@ -39,6 +45,7 @@ TOML layout (every key optional except ``name`` and ``duration``)::
 
     [objective]               # test and benchmark hook: "walk" (default) or "quadratic"
     kind = "quadratic"
+    aggregate = "mean"        # the same as the top-level string form objective = "mean"
 """
 
 from __future__ import annotations
@@ -53,6 +60,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ._disturbance import DisturbanceSpec
 from ._errors import TuneError
 
 __all__ = [
@@ -385,6 +393,8 @@ class ObjectiveSpec:
         crash_once: a crashing call crashes only its first attempt (marker file in the
             run directory), so its retry succeeds.
         sleep: wall time each quadratic evaluation sleeps, to stand for an episode. [s]
+        aggregate: the value of an evaluation of K episodes: ``"mean"``, ``"cvar:A"``
+            (mean of the worst A fraction) or ``"worst"`` (see `tune._risk`).
     """
 
     kind: ObjectiveKind = ObjectiveKind.WALK
@@ -392,9 +402,19 @@ class ObjectiveSpec:
     crash_calls: tuple[int, ...] = ()
     crash_once: bool = False
     sleep: float = 0.0  # [s]
+    aggregate: str = "mean"
 
     def __post_init__(self) -> None:
+        from ._risk import Aggregate
+
         object.__setattr__(self, "kind", _enum(ObjectiveKind, self.kind, "objective.kind"))
+        try:
+            agg = Aggregate.parse(_string(self.aggregate, "objective.aggregate"))
+        except _FieldError:
+            raise
+        except TuneError as e:
+            raise _FieldError("objective.aggregate", str(e)) from None
+        object.__setattr__(self, "aggregate", str(agg))
         _table(self.minimum, "objective.minimum")
         object.__setattr__(
             self,
@@ -427,6 +447,8 @@ class ObjectiveSpec:
             d["crash_once"] = True
         if self.sleep:
             d["sleep"] = self.sleep
+        if self.aggregate != "mean":  # written only when set: older runs stay equal
+            d["aggregate"] = self.aggregate
         return d
 
 
@@ -459,6 +481,12 @@ class Scenario:
         replan: re-plan the LIPM QP online from the measured CoM during each walk
             (`planner.RecedingPlanner` with its default settings); False, the paper's
             plan-once mode, by default.
+        random: disturbances drawn per episode (pushes, friction, model errors, sensor
+            noise; `DisturbanceSpec`), or None: the fixed ones only.
+        episodes: K, the episodes of one evaluation; episode k of every evaluation of a
+            run meets the same draw (common random numbers, `episode_seed`).
+        safe: safe exploration: the optimizer proposes only points whose modelled
+            probability of falling is below this (None: plain gp_hedge).
     """
 
     name: str
@@ -483,6 +511,9 @@ class Scenario:
     timeout: float = 1800.0  # [s]
     objective: ObjectiveSpec = dataclasses.field(default_factory=ObjectiveSpec)
     replan: bool = False
+    random: DisturbanceSpec | None = None
+    episodes: int = 1
+    safe: float | None = None
 
     def __post_init__(self) -> None:
         if not _string(self.name, "name"):
@@ -537,6 +568,18 @@ class Scenario:
         _boolean(self.replan, "replan")
         if self.replan and self.controller is not ControllerKind.MPC:
             raise _FieldError("replan", "needs controller = 'mpc' (the PD controller has no plan)")
+        if self.random is not None:
+            if not isinstance(self.random, DisturbanceSpec):
+                raise _FieldError("random", f"expected a DisturbanceSpec, got {self.random!r}")
+            self.random.check(self.duration)
+        episodes = _integer(self.episodes, "episodes")
+        if episodes < 1:
+            raise _FieldError("episodes", f"must be >= 1, got {episodes}")
+        if self.safe is not None:
+            safe = _number(self.safe, "safe")
+            if not 0.0 < safe < 1.0:
+                raise _FieldError("safe", f"a fall probability in (0, 1), got {safe:g}")
+            object.__setattr__(self, "safe", safe)
         if not isinstance(self.objective, ObjectiveSpec):
             raise _FieldError("objective", f"expected an ObjectiveSpec, got {self.objective!r}")
         for key in self.objective.minimum:
@@ -601,6 +644,13 @@ class Scenario:
         }
         if self.replan:  # written only when on: scenarios of the paper's mode are unchanged
             d["replan"] = True
+        # The same for the distributions, K and safe exploration (issue 16).
+        if self.episodes != 1:
+            d["episodes"] = self.episodes
+        if self.safe is not None:
+            d["safe"] = self.safe
+        if self.random is not None:
+            d["random"] = self.random.to_dict()
         return d
 
 
@@ -620,8 +670,10 @@ _SCALARS: dict[str, Callable[[Any, str], Any]] = {
     "initial_points": _integer,
     "timeout": _number,
     "replan": _boolean,
+    "episodes": _integer,
+    "safe": _number,
 }
-_TABLES = ("gait", "controller_settings", "pushes", "weights", "objective")
+_TABLES = ("gait", "controller_settings", "pushes", "weights", "objective", "random")
 
 
 def scenario_from_dict(data: Mapping[str, Any], *, source: str = "scenario") -> Scenario:
@@ -681,9 +733,15 @@ def _from_dict(data: Mapping[str, Any]) -> Scenario:
             start=dict(_table(w.get("start", {}), "weights.start")),
             fixed=dict(_table(w.get("fixed", {}), "weights.fixed")),
         )
-    if "objective" in data:
+    if "random" in data:
+        kwargs["random"] = DisturbanceSpec.from_dict(data["random"])
+    if isinstance(data.get("objective"), str):  # objective = "cvar:0.2": the aggregate alone
+        kwargs["objective"] = ObjectiveSpec(aggregate=data["objective"])
+    elif "objective" in data:
         o = _table(data["objective"], "objective")
-        _check_keys(o, ("kind", "minimum", "crash_calls", "crash_once", "sleep"), "objective")
+        _check_keys(
+            o, ("kind", "minimum", "crash_calls", "crash_once", "sleep", "aggregate"), "objective"
+        )
         if "kind" in o:
             _string(o["kind"], "objective.kind")
         kwargs["objective"] = ObjectiveSpec(**o)
@@ -739,6 +797,13 @@ def scenario_to_toml(scenario: Scenario) -> str:
     lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if k not in _TABLES]
     for key in ("gait", "controller_settings", "weights", "objective"):
         lines += ["", f"[{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in d[key].items()]
+    random = d.get("random", {})
+    scalars = {k: v for k, v in random.items() if not isinstance(v, Mapping)}
+    if scalars:
+        lines += ["", "[random]"] + [f"{k} = {_toml_value(v)}" for k, v in scalars.items()]
+    for key, table in random.items():
+        if isinstance(table, Mapping):
+            lines += ["", f"[random.{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
     for p in d["pushes"]:
         lines += ["", "[[pushes]]"] + [f"{k} = {_toml_value(v)}" for k, v in p.items()]
     return "\n".join(lines) + "\n"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import time
@@ -123,6 +124,7 @@ def run_walk(
     timeout: float | None = None,
     out: str | Path | None = None,
     replan: Any = None,
+    disturbance: Any = None,
 ) -> WalkResult:
     """Plan a walk with ``weights``, close the loop with the controller, simulate it.
 
@@ -143,6 +145,10 @@ def run_walk(
             ``summary.json`` into.
         replan: a `planner.RecedingSettings` to re-plan the LIPM QP online from the
             measured CoM (MPC only); None (default, the paper's mode) plans once.
+        disturbance: a `tune._disturbance.Disturbance` whose model error (torso mass and
+            CoM, unknown to the planner and the controller) the simulator gets and whose
+            sensor noise the controller reads through; its pushes and friction are not
+            used here (pass them as ``pushes`` and ``friction``). None: no such error.
 
     Returns:
         (plan, episode).
@@ -168,9 +174,28 @@ def run_walk(
         from ._replan import make_replanning
 
         ctrl = make_replanning(robot, gait, weights, plan, ctrl, replan, mu_max=mu_max)
+    sim_robot = contextlib.nullcontext(robot)
+    if disturbance is not None:
+        from ._model_error import NoisySensor, perturbed_robot
+
+        if disturbance.noise_q > 0 or disturbance.noise_v > 0:
+            ctrl = NoisySensor(
+                ctrl,
+                robot.model,
+                std_q=disturbance.noise_q,
+                std_v=disturbance.noise_v,
+                seed=disturbance.seed,
+            )
+        sim_robot = perturbed_robot(
+            robot,
+            mass_scale=disturbance.torso_mass_scale,
+            com_offset=disturbance.torso_com_offset,
+        )
     if timeout is not None:
         ctrl = _Deadline(ctrl, timeout)
-    with sim.make_backend(simulator.value, robot) as b:
+    with sim_robot as simulated:
+        backend_ = sim.make_backend(simulator.value, simulated)
+    with backend_ as b:
         episode = sim.run_episode(
             b,
             ctrl,
