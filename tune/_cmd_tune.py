@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -24,6 +25,26 @@ def _seed(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _objective(text: str) -> str:
+    from ._errors import TuneError
+    from ._risk import Aggregate
+
+    try:
+        return str(Aggregate.parse(text))
+    except TuneError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _probability(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a probability in (0, 1), got {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"a fall probability is in (0, 1), got {text!r}")
     return value
 
 
@@ -53,6 +74,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="evaluations before the GP model is used (default: scenario's)",
     )
     p.add_argument("--seed", type=_seed, help="run seed (default: scenario's)")
+    p.add_argument(
+        "--objective",
+        type=_objective,
+        metavar="AGG",
+        help="aggregate of an evaluation's episodes: mean, cvar:A (0 < A <= 1), worst "
+        "(default: scenario's)",
+    )
+    p.add_argument(
+        "--episodes", type=_positive_int, metavar="K", help="episodes per evaluation"
+    )
+    p.add_argument(
+        "--safe",
+        type=_probability,
+        metavar="P",
+        help="safe exploration: propose only points whose modelled fall probability is < P",
+    )
     p.add_argument("--no-report", action="store_true", help="do not write the report")
     p.add_argument("--no-replay", action="store_true", help="report without the HTML replay")
     p.set_defaults(func=run)
@@ -65,6 +102,15 @@ def run(args: argparse.Namespace) -> int:
     from ._scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    overrides = {}
+    if args.objective is not None:
+        overrides["objective"] = dataclasses.replace(scenario.objective, aggregate=args.objective)
+    if args.episodes is not None:
+        overrides["episodes"] = args.episodes
+    if args.safe is not None:
+        overrides["safe"] = args.safe
+    if overrides:
+        scenario = scenario.replace(**overrides)
     bar = None
 
     def progress(p) -> None:
@@ -106,6 +152,9 @@ def run(args: argparse.Namespace) -> int:
         f"{len(result.history)} ({weights})"
     )
     print(f"{len(result.history)} evaluations in {result.run_dir}")
+    fell, episodes = result.falls
+    safe = "" if result.scenario.safe is None else f", safe exploration P < {result.scenario.safe:g}"
+    print(f"falls during tuning: {fell} of {episodes} episodes{safe}")
     if not args.no_report:
         from ._cmd_report import format_summary
         from ._report import write_report
