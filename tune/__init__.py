@@ -4,10 +4,21 @@
 `load_scenario`) by Bayesian optimization of J(δ) (eq. 2); each run is a directory whose
 SQLite database keeps every finished evaluation, so a killed run resumes with nothing
 lost. `run_walk` composes plan → MPC → episode. `write_report` draws the paper's
-figures and a meshcat HTML replay of a run.
+figures and a meshcat HTML replay of a run. Beyond the paper: disturbances as
+distributions (`DisturbanceSpec`) with K episodes per evaluation on common random numbers,
+risk aggregates (`Aggregate`: mean, CVaR, worst), safe exploration
+(`SafeBayesianOptimizer`), `evaluate_weights` and `transfer`.
 """
 
-from ._bo import BayesianOptimizer
+from ._bo import BayesianOptimizer, SafeBayesianOptimizer
+from ._disturbance import (
+    Disturbance,
+    DisturbanceSpec,
+    ModelErrorSpec,
+    PushDistribution,
+    SensorNoiseSpec,
+    episode_seed,
+)
 from ._errors import TuneError
 from ._executors import EvaluationPool, ExecutorKind
 from ._objective import (
@@ -21,8 +32,10 @@ from ._objective import (
     make_objective,
     walk_cost,
 )
+from ._evaluate import WeightsEvaluation, evaluate_weights, transfer
 from ._optimize import OptimizeResult, Progress, load_run, optimize
 from ._presets import PRESETS
+from ._risk import Aggregate, cvar, wilson_interval
 from ._report import report_summary, write_replay_html, write_report
 from ._scenario import (
     ControllerKind,
@@ -41,29 +54,40 @@ from ._walk import EvaluationTimeout, WalkResult, mpc_available, run_walk
 
 __all__ = [
     "PRESETS",
+    "Aggregate",
     "BayesianOptimizer",
     "ControllerKind",
     "CostParts",
+    "Disturbance",
+    "DisturbanceSpec",
     "EvalStatus",
     "Evaluation",
     "EvaluationPool",
     "EvaluationTimeout",
     "ExecutorKind",
+    "ModelErrorSpec",
     "Objective",
     "ObjectiveKind",
     "ObjectiveSpec",
     "OptimizeResult",
     "Progress",
+    "PushDistribution",
     "PushSpec",
     "QuadraticObjective",
     "Record",
     "RunStore",
+    "SafeBayesianOptimizer",
     "Scenario",
+    "SensorNoiseSpec",
     "Simulator",
     "TuneError",
     "WalkObjective",
     "WalkResult",
     "WeightSpace",
+    "WeightsEvaluation",
+    "cvar",
+    "episode_seed",
+    "evaluate_weights",
     "evaluation_seed",
     "load_run",
     "load_scenario",
@@ -74,7 +98,9 @@ __all__ = [
     "run_walk",
     "scenario_from_dict",
     "scenario_to_toml",
+    "transfer",
     "walk_cost",
+    "wilson_interval",
     "write_replay_html",
     "write_report",
 ]

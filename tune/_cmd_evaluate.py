@@ -104,7 +104,9 @@ def weights_from_args(args: argparse.Namespace, scenario: Any) -> dict[str, floa
         point = dict(run.scenario.weights.start_point() if args.start else run.best_weights)
     elif args.start:
         raise TuneError("--start needs --weights-from RUN_DIR")
-    given = [(n, getattr(args, n)) for n in ("alpha", "beta", "gamma") if getattr(args, n) is not None]
+    given = [
+        (n, getattr(args, n)) for n in ("alpha", "beta", "gamma") if getattr(args, n) is not None
+    ]
     for name, value in [*given, *args.weight]:
         if name not in tuned:
             raise TuneError(

@@ -42,7 +42,9 @@ def _probability(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a probability in (0, 1), got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected a probability in (0, 1), got {text!r}"
+        ) from None
     if not 0.0 < value < 1.0:
         raise argparse.ArgumentTypeError(f"a fall probability is in (0, 1), got {text!r}")
     return value
@@ -153,7 +155,8 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"{len(result.history)} evaluations in {result.run_dir}")
     fell, episodes = result.falls
-    safe = "" if result.scenario.safe is None else f", safe exploration P < {result.scenario.safe:g}"
+    safe_p = result.scenario.safe
+    safe = "" if safe_p is None else f", safe exploration P < {safe_p:g}"
     print(f"falls during tuning: {fell} of {episodes} episodes{safe}")
     if not args.no_report:
         from ._cmd_report import format_summary

@@ -138,7 +138,9 @@ class PushDistribution:
         if direction == "any":
             direction_r = None
         elif isinstance(direction, str):
-            raise _err(f"{path}.direction", f"expected 'any' or [low, high] degrees, got {direction!r}")
+            raise _err(
+                f"{path}.direction", f"expected 'any' or [low, high] degrees, got {direction!r}"
+            )
         else:
             direction_r = _range(direction, f"{path}.direction", low=None)
         link = d.get("link")

@@ -235,7 +235,8 @@ def resolve_target(scenario: Scenario, text: str) -> Scenario:
         close = difflib.get_close_matches(text, valid, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise TuneError(
-            f"unknown --to {text!r}{hint}; valid: a simulator ({', '.join(s.value for s in Simulator)}), "
+            f"unknown --to {text!r}{hint}; valid: a simulator "
+            f"({', '.join(s.value for s in Simulator)}), "
             f"a robot ({', '.join(robots.ROBOTS)}), seed:N, a preset ({', '.join(PRESETS)}) "
             "or a scenario TOML file"
         )
@@ -278,7 +279,13 @@ def transfer(
     for label, weights in (("best", run.best_weights), ("start", start)):
         for text, sc in resolved:
             jobs.append(
-                {"scenario": sc, "weights": weights, "label": label, "target": text, "seed": sc.seed}
+                {
+                    "scenario": sc,
+                    "weights": weights,
+                    "label": label,
+                    "target": text,
+                    "seed": sc.seed,
+                }
             )
     return evaluate_jobs(
         jobs,
