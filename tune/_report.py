@@ -54,6 +54,9 @@ def report_summary(result: OptimizeResult) -> dict[str, Any]:
         "evaluations": len(history),
         "calls_requested": info["meta"].get("calls"),
         "falls": sum(bool(r.fell) for r in history),
+        # Over every episode (K per evaluation with [random] / episodes = K; else one).
+        "episodes_fell": result.falls[0],
+        "episodes_run": result.falls[1],
         "statuses": statuses,
         "worker_deaths": _worker_deaths(info["events"]),
         "best_cost": result.best_cost,
