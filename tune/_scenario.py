@@ -25,7 +25,7 @@ TOML layout (every key optional except ``name`` and ``duration``)::
     episodes = 1              # K episodes per evaluation (with [random]: common random numbers)
     objective = "mean"        # aggregate of the K episode costs: "mean", "cvar:A", "worst"
                               # (this string form, or `aggregate` in the [objective] table)
-    safe = 0.2                # safe exploration: propose only points with P(fall) < 0.2
+    safe = 0.2                # safe exploration, off unless given: only points with P(fall) < 0.2
 
     [random]                  # disturbances as distributions (see tune._disturbance)
 
