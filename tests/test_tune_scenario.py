@@ -20,6 +20,7 @@ PRESET_NAMES = [
     "s3-push",
     "s3-slip",
     "s3-push-slip",
+    "s2-nominal-wbc",
 ]
 
 

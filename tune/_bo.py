@@ -43,10 +43,18 @@ class BayesianOptimizer:
         acquisition: str = "gp_hedge",
     ) -> None:
         from skopt import Optimizer
-        from skopt.space import Real
+        from skopt.space import Integer, Real
 
         self.names = space.tuned
-        dims = [Real(*space.bounds[n], name=n) for n in self.names]
+        self._integer = frozenset(space.integer)
+        dims = []
+        for n in self.names:
+            lo, hi = space.bounds[n]
+            prior = "log-uniform" if n in space.log else "uniform"
+            if n in self._integer:
+                dims.append(Integer(round(lo), round(hi), prior=prior, name=n))
+            else:
+                dims.append(Real(lo, hi, prior=prior, name=n))
         self._opt = Optimizer(
             dims,
             base_estimator="GP",
@@ -75,7 +83,9 @@ class BayesianOptimizer:
         """Add evaluated points (in proposal order) and refit the model."""
         if not points:
             return
-        xs = [[float(p[n]) for n in self.names] for p in points]
+        xs = [
+            [round(p[n]) if n in self._integer else float(p[n]) for n in self.names] for p in points
+        ]
         ys = [float(c) for c in costs]
         if not all(np.isfinite(ys)):
             raise ValueError(f"costs must be finite, got {ys}")
@@ -88,4 +98,7 @@ class BayesianOptimizer:
 
     def _point(self, x: Sequence[float]) -> dict[str, float]:
         # skopt returns numpy scalars (np.int64 for Integer dims): cast for JSON and SQLite.
-        return {n: float(v) for n, v in zip(self.names, x, strict=True)}
+        return {
+            n: int(v) if n in self._integer else float(v)
+            for n, v in zip(self.names, x, strict=True)
+        }

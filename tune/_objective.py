@@ -336,6 +336,7 @@ class WalkObjective:
             )
 
         try:
+            settings = self.controller_settings(weights)
             result = run_walk(
                 _robot(s.robot),
                 s.make_gait(),
@@ -347,7 +348,7 @@ class WalkObjective:
                 mu_max=s.mu_max,
                 seed=seed,
                 controller=s.controller,
-                controller_settings=s.controller_settings,
+                controller_settings=settings,
                 timeout=s.timeout,
                 replan=planner.RecedingSettings() if s.replan else None,
             )
@@ -359,9 +360,25 @@ class WalkObjective:
             # Simulator or controller blow-ups: scored as a fall, never an exception.
             return failed(EvalStatus.SIM_ERROR, f"{type(e).__name__}: {e}")
         try:
-            return self._score(result, weights, seed, time.perf_counter() - t0)
+            evaluation = self._score(result, weights, seed, time.perf_counter() - t0)
         except TuneError as e:
             return failed(EvalStatus.SIM_ERROR, str(e))
+        body = settings.get("weights")
+        if any(n.startswith("wbc.") for n in s.weights.controller_names) and body is not None:
+            # The whole-body weights the MPC ran with, every field (defaults included).
+            info = {**evaluation.info, "wbc_weights": dataclasses.asdict(body)}
+            evaluation = dataclasses.replace(evaluation, info=info)
+        return evaluation
+
+    def controller_settings(self, weights: Mapping[str, float]) -> dict[str, Any]:
+        """The scenario's controller settings with the point's ``wbc.*`` / ``mpc.*``
+        values put in (`tune._controller_space.apply`); the scenario's own if it has none."""
+        s = self.scenario
+        if not s.weights.controller_names:
+            return dict(s.controller_settings)
+        from ._controller_space import apply
+
+        return apply(s.controller_settings, s.weights.controller_values(weights), _robot(s.robot))
 
     def _score(self, result: Any, weights: dict[str, float], seed: int, wall: float) -> Evaluation:
         from ._walk import episode_arrays

@@ -3,10 +3,14 @@
 Scenario 1 shows how fixed weights trade robustness for performance; as tuning presets
 its three cases start from the weights the paper shows failing (β = γ = 0, and
 β = 70, γ = 0 on the slippery floor) so a run shows the way out. Scenarios 2 and 3
-tune (β, γ) with α = 1, and the six per-axis weights, from β = γ = 1000.
+tune (β, γ) with α = 1, and the six per-axis weights, from β = γ = 1000. ``s2-nominal-wbc``
+tunes (β, γ) together with the whole-body MPC's weights and iterations (the paper's
+future work).
 """
 
 from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
 
 from ._scenario import PushSpec, Scenario, WeightSpace
 
@@ -54,6 +58,24 @@ def _scenario(name: str, description: str, weights: WeightSpace, **kwargs) -> Sc
         duration=_DURATION,
         weights=weights,
         **kwargs,
+    )
+
+
+def _joint() -> WeightSpace:
+    """β, γ with the MPC's CoM, contact-wrench and torque weights (log scale, a decade
+    each way of G1's `wbc.MPC_WEIGHTS`) and its iterations per re-solve, from the
+    paper's start and the MPC's defaults."""
+    return WeightSpace(
+        tuned=("beta", "gamma", "wbc.com", "wbc.wrench", "wbc.torque", "mpc.iterations"),
+        bounds={
+            "wbc.com": (1e2, 1e4),
+            "wbc.wrench": (0.1, 10.0),
+            "wbc.torque": (1e-3, 1e-1),
+            "mpc.iterations": (1, 3),
+        },
+        start={"beta": 1000.0, "gamma": 1000.0},
+        fixed={"alpha": 1.0},
+        log=("wbc.com", "wbc.wrench", "wbc.torque"),
     )
 
 
@@ -113,11 +135,45 @@ def _build() -> dict[str, Scenario]:
                 **kwargs,
             )
         )
+    presets.append(
+        _scenario(
+            "s2-nominal-wbc",
+            "the paper's future work: tune beta, gamma (alpha = 1) jointly with the MPC's "
+            "CoM, wrench and torque weights (log scale) and its iterations (1-3), from "
+            "1000, 1000 and the MPC's defaults; no disturbance",
+            _joint(),
+        )
+    )
     return {s.name: s for s in presets}
 
 
+class _Presets(Mapping[str, Scenario]):
+    """The presets, built on first use: the whole-body names of ``s2-nominal-wbc`` are
+    checked against `wbc`, whose import (about 1 s) ``import tune`` should not pay."""
+
+    def __init__(self) -> None:
+        self._presets: dict[str, Scenario] | None = None
+
+    def _get(self) -> dict[str, Scenario]:
+        if self._presets is None:
+            self._presets = _build()
+        return self._presets
+
+    def __getitem__(self, name: str) -> Scenario:
+        return self._get()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
+
+    def __repr__(self) -> str:
+        return f"PRESETS({', '.join(self)})"
+
+
 #: Every preset by name, in the order `robustwalk scenarios` lists them.
-PRESETS: dict[str, Scenario] = _build()
+PRESETS: Mapping[str, Scenario] = _Presets()
 
 
 def preset_names() -> tuple[str, ...]:

@@ -200,6 +200,10 @@ def _fig_weights(result: OptimizeResult) -> Any:
         ax.plot(*w[best], "*", ms=16, color="tab:red", label="best")
         ax.set_xlim(*space.bounds[names[0]])
         ax.set_ylim(*space.bounds[names[1]])
+        if names[0] in space.log:
+            ax.set_xscale("log")
+        if names[1] in space.log:
+            ax.set_yscale("log")
         ax.set_xlabel(names[0])
         ax.set_ylabel(names[1])
         fig.colorbar(sc, ax=ax, label="call")
@@ -210,11 +214,18 @@ def _fig_weights(result: OptimizeResult) -> Any:
         ax.plot(best + 1, w[best, 0], "*", ms=16, color="tab:red", label="best")
         ax.set_xlabel("call")
         ax.set_ylabel(names[0])
+        if names[0] in space.log:
+            ax.set_yscale("log")
         ax.legend(loc="best")
     else:
+        # Normalized to the bounds, on the scale the optimizer explores (log or linear).
+        log = np.array([n in space.log for n in names])
         lo = np.array([space.bounds[n][0] for n in names])
         hi = np.array([space.bounds[n][1] for n in names])
-        z = (w - lo) / (hi - lo)
+        z = np.empty_like(w, dtype=float)
+        for j in range(len(names)):
+            f = np.log if log[j] else (lambda x: x)
+            z[:, j] = (f(w[:, j]) - f(lo[j])) / (f(hi[j]) - f(lo[j]))
         fig, ax = plt.subplots(figsize=(7.5, 4.2))
         cmap = plt.get_cmap("viridis")
         for i, row in enumerate(z):
@@ -223,7 +234,10 @@ def _fig_weights(result: OptimizeResult) -> Any:
         ax.plot(range(len(names)), z[best], color="tab:red", lw=3, label="best")
         ax.set_xticks(
             range(len(names)),
-            [f"{n}\n[{a:g}, {b:g}]" for n, a, b in zip(names, lo, hi, strict=True)],
+            [
+                f"{n}\n[{a:g}, {b:g}]{' log' if g else ''}"
+                for n, a, b, g in zip(names, lo, hi, log, strict=True)
+            ],
         )
         ax.set_ylabel("weight, normalized to its bounds")
         ax.legend(loc="best")

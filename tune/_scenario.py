@@ -36,6 +36,13 @@ TOML layout (every key optional except ``name`` and ``duration``)::
     bounds = { beta = [0, 1000], gamma = [0, 1000] }
     start = { beta = 1000, gamma = 1000 }
     fixed = { alpha = 1 }
+    # Whole-body MPC weights and settings may be tuned (or fixed) too, by the field names
+    # of wbc.WholeBodyWeights and wbc.MPCSettings; they need bounds, ``log`` lists the
+    # tuned names explored on a log scale:
+    #   tuned = ["beta", "gamma", "wbc.torque", "mpc.iterations"]
+    #   bounds = { beta = [0, 1000], gamma = [0, 1000], "wbc.torque" = [1e-3, 1e-1],
+    #              "mpc.iterations" = [1, 3] }
+    #   log = ["wbc.torque"]
 
     [objective]               # test and benchmark hook: "walk" (default) or "quadratic"
     kind = "quadratic"
@@ -48,6 +55,7 @@ import difflib
 import enum
 import json
 import math
+import re
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -82,6 +90,7 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
 DEFAULT_START: dict[str, float] = {"alpha": 1.0, "beta": 1000.0, "gamma": 1000.0}
 #: Value of a weight neither tuned nor fixed: the velocity-tracking-only plan.
 DEFAULT_FIXED: dict[str, float] = {"alpha": 1.0, "beta": 0.0, "gamma": 0.0}
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 
 class Simulator(enum.Enum):
@@ -232,40 +241,66 @@ def _base(name: str) -> str:
     return name.split("_")[0]
 
 
+def _name_error(name: str) -> str | None:
+    """Why ``name`` is not a weight of any space, with the valid choices; or None."""
+    from . import _controller_space as ctl
+
+    if ctl.is_controller_name(name):
+        return ctl.name_error(name)
+    if name in _weight_names():
+        return None
+    close = difflib.get_close_matches(name, _weight_names(), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return (
+        f"unknown weight {name!r}{hint}; valid: {', '.join(_weight_names())}, "
+        "wbc.<field> (a weight of wbc.WholeBodyWeights) or mpc.<field> (a number of "
+        "wbc.MPCSettings)"
+    )
+
+
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class WeightSpace:
-    """The planner weights δ: which are tuned (bounds, start point) and the fixed rest.
+    """The weights δ: which are tuned (bounds, start point, scale) and the fixed rest.
 
-    A weight is named ``alpha``, ``beta``, ``gamma`` (the same value on both axes) or
-    per axis ``alpha_x``, ``alpha_y``, ... (paper scenario 3). Each of the three
+    A planner weight is named ``alpha``, ``beta``, ``gamma`` (the same value on both axes)
+    or per axis ``alpha_x``, ``alpha_y``, ... (paper scenario 3). Each of the three
     weights must be given either whole or per axis, not both; a weight neither tuned nor
     fixed takes `DEFAULT_FIXED` (α = 1, β = γ = 0). Bounds default to the paper's
     (`DEFAULT_BOUNDS`), the start point to β = γ = 1000, α = 1.
+
+    The whole-body MPC's weights and settings are named ``wbc.<field>`` (a field of
+    `wbc.WholeBodyWeights`: ``wbc.com``, ``wbc.wrench``, ``wbc.torque``, ...) and
+    ``mpc.<field>`` (a numeric field of `wbc.MPCSettings`: ``mpc.iterations``, an
+    integer, ...); see `tune._controller_space`. They need bounds; their start defaults to
+    the MPC's default (G1's) within those bounds; one neither tuned nor fixed keeps the
+    MPC's default.
 
     Attributes:
         tuned: names of the tuned weights, in the order of the optimizer's dimensions.
         bounds: (low, high) per tuned weight; defaults filled in.
         start: start value per tuned weight; defaults filled in.
         fixed: values of weights that are not tuned.
+        log: tuned weights the optimizer explores on a log scale (low must be > 0).
     """
 
     tuned: tuple[str, ...]
     bounds: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
     start: dict[str, float] = dataclasses.field(default_factory=dict)
     fixed: dict[str, float] = dataclasses.field(default_factory=dict)
+    log: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        valid = _weight_names()
+        from . import _controller_space as ctl
+
         if isinstance(self.tuned, str) or not isinstance(self.tuned, Sequence):
             raise _FieldError("weights.tuned", f"expected a list of names, got {self.tuned!r}")
         tuned = tuple(_string(n, f"weights.tuned[{i}]") for i, n in enumerate(self.tuned))
         if not tuned:
             raise _FieldError("weights.tuned", "must name at least one weight")
         for i, name in enumerate(tuned):
-            if name not in valid:
-                raise _FieldError(
-                    f"weights.tuned[{i}]", f"unknown weight {name!r}; valid: {', '.join(valid)}"
-                )
+            error = _name_error(name)
+            if error is not None:
+                raise _FieldError(f"weights.tuned[{i}]", error)
             if tuned.index(name) != i:
                 raise _FieldError(f"weights.tuned[{i}]", f"{name!r} is listed twice")
         for what, table in (("bounds", self.bounds), ("start", self.start)):
@@ -278,12 +313,22 @@ class WeightSpace:
                     )
         _table(self.fixed, "weights.fixed")
         for key in self.fixed:
-            if key not in valid:
-                raise _FieldError(
-                    f"weights.fixed.{key}", f"unknown weight; valid: {', '.join(valid)}"
-                )
+            error = _name_error(str(key))
+            if error is not None:
+                raise _FieldError(f"weights.fixed.{key}", error)
             if key in tuned:
                 raise _FieldError(f"weights.fixed.{key}", "is also tuned; give it one role")
+        if isinstance(self.log, str) or not isinstance(self.log, Sequence):
+            raise _FieldError("weights.log", f"expected a list of tuned names, got {self.log!r}")
+        log = tuple(_string(n, f"weights.log[{i}]") for i, n in enumerate(self.log))
+        for i, name in enumerate(log):
+            if name not in tuned:
+                raise _FieldError(
+                    f"weights.log[{i}]",
+                    f"{name!r} is not a tuned weight; tuned: {', '.join(tuned)}",
+                )
+            if log.index(name) != i:
+                raise _FieldError(f"weights.log[{i}]", f"{name!r} is listed twice")
         given = list(tuned) + list(self.fixed)
         for w in WEIGHT_NAMES:
             whole = w in given
@@ -297,7 +342,17 @@ class WeightSpace:
         start: dict[str, float] = {}
         for name in tuned:
             path = f"weights.bounds.{name}"
-            b = self.bounds.get(name, DEFAULT_BOUNDS[_base(name)])
+            controller = ctl.is_controller_name(name)
+            integer = controller and ctl.field_kind(name) is int
+            if controller and name not in self.bounds:
+                raise _FieldError(
+                    path,
+                    "missing: whole-body and MPC names have no default bounds; give [low, high]",
+                )
+            if controller:
+                b = self.bounds[name]
+            else:
+                b = self.bounds.get(name, DEFAULT_BOUNDS[_base(name)])
             if isinstance(b, str) or not isinstance(b, Sequence) or len(b) != 2:
                 raise _FieldError(path, f"expected [low, high], got {b!r}")
             lo, hi = _number(b[0], f"{path}[0]"), _number(b[1], f"{path}[1]")
@@ -305,40 +360,74 @@ class WeightSpace:
                 raise _FieldError(path, f"weights are >= 0, got low = {lo:g}")
             if not hi > lo:
                 raise _FieldError(path, f"high must exceed low, got [{lo:g}, {hi:g}]")
+            if integer and not (lo.is_integer() and hi.is_integer()):
+                raise _FieldError(path, f"{name} is an integer; got [{lo:g}, {hi:g}]")
+            if name in log and not lo > 0:
+                raise _FieldError(path, f"a log-scale weight needs low > 0, got {lo:g}")
             bounds[name] = (lo, hi)
-            s = _number(
-                self.start.get(name, min(max(DEFAULT_START[_base(name)], lo), hi)),
-                f"weights.start.{name}",
-            )
+            if controller:
+                default = ctl.default_value(name)
+                if not math.isfinite(default):
+                    default = lo
+            else:
+                default = DEFAULT_START[_base(name)]
+            s = _number(self.start.get(name, min(max(default, lo), hi)), f"weights.start.{name}")
             if not lo <= s <= hi:
                 raise _FieldError(
                     f"weights.start.{name}",
                     f"start {s:g} is outside the bounds [{lo:g}, {hi:g}]",
                 )
-            start[name] = s
-        fixed = {
-            k: _nonnegative(_number(v, f"weights.fixed.{k}"), f"weights.fixed.{k}")
-            for k, v in self.fixed.items()
-        }
+            if integer and not s.is_integer():
+                raise _FieldError(f"weights.start.{name}", f"{name} is an integer; got {s:g}")
+            start[name] = float(round(s)) if integer else s
+            if controller:
+                for where, v in ((f"{path}[0]", lo), (f"{path}[1]", hi)):
+                    error = ctl.check_value(name, v)
+                    if error is not None:
+                        raise _FieldError(where, f"the MPC rejects {name} = {v:g}: {error}")
+        fixed = {}
+        for k, v in self.fixed.items():
+            path = f"weights.fixed.{k}"
+            value = _nonnegative(_number(v, path), path)
+            if ctl.is_controller_name(k):
+                if ctl.field_kind(k) is int and not value.is_integer():
+                    raise _FieldError(path, f"{k} is an integer; got {value:g}")
+                error = ctl.check_value(k, value)
+                if error is not None:
+                    raise _FieldError(path, f"the MPC rejects {k} = {value:g}: {error}")
+            fixed[k] = value
         object.__setattr__(self, "tuned", tuned)
         object.__setattr__(self, "bounds", bounds)
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "fixed", fixed)
+        object.__setattr__(self, "log", log)
 
     @property
     def dimension(self) -> int:
         return len(self.tuned)
 
+    @property
+    def integer(self) -> tuple[str, ...]:
+        """The tuned names that take integer values (``mpc.iterations``, ...)."""
+        from . import _controller_space as ctl
+
+        return tuple(
+            n for n in self.tuned if ctl.is_controller_name(n) and ctl.field_kind(n) is int
+        )
+
+    @property
+    def controller_names(self) -> tuple[str, ...]:
+        """The ``wbc.*`` and ``mpc.*`` names, tuned or fixed."""
+        from . import _controller_space as ctl
+
+        return tuple(n for n in (*self.tuned, *self.fixed) if ctl.is_controller_name(n))
+
     def start_point(self) -> dict[str, float]:
-        """The start weights, {tuned name: value}."""
-        return dict(self.start)
+        """The start weights, {tuned name: value} (integer names as int)."""
+        integer = self.integer
+        return {n: round(v) if n in integer else v for n, v in self.start.items()}
 
-    def per_axis(self, point: Mapping[str, float]) -> dict[str, tuple[float, float]]:
-        """All three weights as (x, y) pairs, for a point {tuned name: value}.
-
-        Raises:
-            TuneError: the point misses a tuned weight or lies outside the bounds.
-        """
+    def _values(self, point: Mapping[str, float]) -> dict[str, float]:
         values = dict(self.fixed)
         for name in self.tuned:
             if name not in point:
@@ -348,6 +437,15 @@ class WeightSpace:
             if not lo - 1e-9 * max(1.0, abs(hi)) <= v <= hi + 1e-9 * max(1.0, abs(hi)):
                 raise TuneError(f"weight {name} = {v:g} is outside its bounds [{lo:g}, {hi:g}]")
             values[name] = v
+        return values
+
+    def per_axis(self, point: Mapping[str, float]) -> dict[str, tuple[float, float]]:
+        """All three planner weights as (x, y) pairs, for a point {tuned name: value}.
+
+        Raises:
+            TuneError: the point misses a tuned weight or lies outside the bounds.
+        """
+        values = self._values(point)
         out: dict[str, tuple[float, float]] = {}
         for w in WEIGHT_NAMES:
             if w in values:
@@ -362,13 +460,33 @@ class WeightSpace:
 
         return planner.Weights(**self.per_axis(point))
 
-    def to_dict(self) -> dict[str, Any]:
+    def controller_values(self, point: Mapping[str, float]) -> dict[str, float]:
+        """The point's ``wbc.*`` and ``mpc.*`` values, fixed ones included (integers rounded).
+
+        Raises:
+            TuneError: the point misses a tuned weight or lies outside the bounds.
+        """
+        values = self._values(point)
         return {
+            n: float(round(values[n])) if _is_int(n) else values[n] for n in self.controller_names
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
             "tuned": list(self.tuned),
             "bounds": {k: list(v) for k, v in self.bounds.items()},
             "start": dict(self.start),
             "fixed": dict(self.fixed),
         }
+        if self.log:  # written only when used: planner-only scenarios are unchanged
+            d["log"] = list(self.log)
+        return d
+
+
+def _is_int(name: str) -> bool:
+    from . import _controller_space as ctl
+
+    return ctl.field_kind(name) is int
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -537,6 +655,20 @@ class Scenario:
         _boolean(self.replan, "replan")
         if self.replan and self.controller is not ControllerKind.MPC:
             raise _FieldError("replan", "needs controller = 'mpc' (the PD controller has no plan)")
+        controller_names = self.weights.controller_names
+        if controller_names and self.controller is not ControllerKind.MPC:
+            raise _FieldError(
+                "weights",
+                f"{', '.join(controller_names)} need controller = 'mpc' "
+                "(the PD controller has no whole-body weights)",
+            )
+        for name in controller_names:
+            field = "weights" if name.startswith("wbc.") else name.partition(".")[2]
+            if field in self.controller_settings:
+                raise _FieldError(
+                    f"controller_settings.{field}",
+                    f"also set by the weight space ({name}); give it one role",
+                )
         if not isinstance(self.objective, ObjectiveSpec):
             raise _FieldError("objective", f"expected an ObjectiveSpec, got {self.objective!r}")
         for key in self.objective.minimum:
@@ -672,14 +804,15 @@ def _from_dict(data: Mapping[str, Any]) -> Scenario:
         kwargs["pushes"] = tuple(pushes)
     if "weights" in data:
         w = _table(data["weights"], "weights")
-        _check_keys(w, ("tuned", "bounds", "start", "fixed"), "weights")
+        _check_keys(w, ("tuned", "bounds", "start", "fixed", "log"), "weights")
         if "tuned" not in w:
             raise _FieldError("weights.tuned", "missing (the list of weights to tune)")
         kwargs["weights"] = WeightSpace(
             tuned=w["tuned"],
-            bounds=dict(_table(w.get("bounds", {}), "weights.bounds")),
-            start=dict(_table(w.get("start", {}), "weights.start")),
-            fixed=dict(_table(w.get("fixed", {}), "weights.fixed")),
+            bounds=_dotted(w.get("bounds", {}), "weights.bounds"),
+            start=_dotted(w.get("start", {}), "weights.start"),
+            fixed=_dotted(w.get("fixed", {}), "weights.fixed"),
+            log=w.get("log", ()),
         )
     if "objective" in data:
         o = _table(data["objective"], "objective")
@@ -688,6 +821,20 @@ def _from_dict(data: Mapping[str, Any]) -> Scenario:
             _string(o["kind"], "objective.kind")
         kwargs["objective"] = ObjectiveSpec(**o)
     return Scenario(**kwargs)
+
+
+def _dotted(value: Any, path: str) -> dict[str, Any]:
+    """A weights table with TOML's dotted keys flattened back: an unquoted ``wbc.com = 1``
+    (or a ``[weights.bounds.wbc]`` table) reads as ``{"wbc": {"com": 1}}``."""
+    from ._controller_space import PREFIXES
+
+    out: dict[str, Any] = {}
+    for key, v in _table(value, path).items():
+        if key in PREFIXES and isinstance(v, Mapping):
+            out.update({f"{key}.{k}": x for k, x in v.items()})
+        else:
+            out[key] = v
+    return out
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -719,6 +866,11 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return scenario_from_dict(data, source=str(path))
 
 
+def _toml_key(key: str) -> str:
+    """A bare TOML key, or a quoted one (``"wbc.com"``: unquoted, a dot nests tables)."""
+    return key if _BARE_KEY.fullmatch(key) else json.dumps(key)
+
+
 def _toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -729,7 +881,8 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, Mapping):
-        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+        items = (f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items())
+        return "{ " + ", ".join(items) + " }"
     raise TypeError(f"cannot write {value!r} as TOML")
 
 
