@@ -1,4 +1,5 @@
-"""``robustwalk tune SCENARIO``: a Bayesian-optimization run of the planner weights."""
+"""``robustwalk tune SCENARIO``: a Bayesian-optimization run of the scenario's weights
+(the planner's, and the whole-body MPC's ones it names)."""
 
 from __future__ import annotations
 
@@ -30,8 +31,9 @@ def _seed(text: str) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "tune",
-        help="tune the planner weights of a scenario by Bayesian optimization",
-        description="Tune the planner weights of SCENARIO (a preset name, see `robustwalk "
+        help="tune the weights of a scenario by Bayesian optimization",
+        description="Tune the weights of SCENARIO (planner α, β, γ and any whole-body MPC "
+        "weights wbc.* / settings mpc.* it names; a preset name, see `robustwalk "
         "scenarios`, or a TOML file). Every finished evaluation is committed to "
         "DIR/run.sqlite; a killed run continues with --resume.",
     )

@@ -123,7 +123,11 @@ def default_value(name: str) -> float:
 
     prefix, _, field = name.partition(".")
     source = wbc.MPC_WEIGHTS if prefix == "wbc" else wbc.MPCSettings()
-    value = getattr(source, field)
+    if hasattr(source, field):
+        value = getattr(source, field)
+    else:  # a field newer than the defaults instance: the class default
+        f = next(f for f in dataclasses.fields(_cls(prefix)) if f.name == field)
+        value = None if f.default is dataclasses.MISSING else f.default
     return float("nan") if value is None else float(value)
 
 
