@@ -206,6 +206,51 @@ def test_multiple_shooting_mpc_stands_and_steps(g1):
     assert mpc.result.gap < 1e-2
 
 
+def _predicted_violation(mpc, knots=(0, 1)):
+    """The largest contact-wrench inequality of the MPC's current prediction at ``knots``
+    (N or N m; <= 0 when every stance wrench is feasible)."""
+    worst = -np.inf
+    r = mpc.result
+    for k in knots:
+        stage = mpc._stages[k]
+        data = stage.create_data()
+        stage.calc(data, r.xs[k], r.us[k])
+        for side in stage.contacts.sides:
+            i = stage.costs.terms.index(stage.costs[f"{side.value}_wrench"])
+            worst = max(worst, float(data.costs.r[i].max()))
+    return worst
+
+
+@pytest.mark.slow
+def test_augmented_lagrangian_keeps_the_predicted_wrenches_feasible(g1):
+    # The first steps of the 0.5 m/s walk with the same weight (ρ = 1): the largest
+    # contact-wrench inequality over the prediction's knots, per re-solve. Measured
+    # (N, N m): median 0.041 with the penalty, 0.0038 with the augmented Lagrangian;
+    # 99th percentile 31 and 22 (the touch-down knots at the end of the horizon).
+    gait = planner.Gait(velocity=0.5, duration=4.5, t_start_walk=1.0, t_stop_walk=3.0,
+                        velocity_ramp=1.0)
+    plan = planner.plan(g1, gait, WEIGHTS)
+    worst = {}
+    for mode in ("penalty", "augmented_lagrangian"):
+        settings = wbc.MPCSettings(multiple_shooting=True, iterations=3,
+                                   contact_constraints=mode)
+        mpc = wbc.MPC(g1, plan, settings)
+        violations = []
+        replan = mpc._replan
+
+        def record(t, q, v, mpc=mpc, replan=replan, violations=violations):
+            replan(t, q, v)
+            violations.append(_predicted_violation(mpc, range(mpc.settings.knots)))
+
+        mpc._replan = record
+        with sim.make_backend("pybullet", g1) as b:
+            ep = sim.run_episode(b, mpc, duration=2.6)
+        assert not ep.fell, (mode, ep.summary())
+        worst[mode] = np.percentile(violations, [50, 99])
+    assert worst["augmented_lagrangian"][0] < 0.25 * worst["penalty"][0], worst
+    assert worst["augmented_lagrangian"][1] < worst["penalty"][1], worst
+
+
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [
@@ -217,6 +262,8 @@ def test_multiple_shooting_mpc_stands_and_steps(g1):
         ({"initial_iterations": 2.5}, "initial_iterations"),
         ({"max_solve_time": -1.0}, "max_solve_time"),
         ({"touchdown_height": 0}, "touchdown_height"),
+        ({"contact_constraints": "barrier"}, "contact_constraints"),
+        ({"multiplier_cap": 0.0}, "multiplier_cap"),
     ],
 )
 def test_settings_validation_names_the_field(kwargs, field):
@@ -259,6 +306,9 @@ def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
         (["--sim", "gazebo"], "gazebo"),
         (["--robot", "atlas"], "atlas"),
         (["--iterations", "0"], "--iterations 0"),
+        (["--joint-limits", "-1"], "--joint-limits -1"),
+        (["--step-duration", "0.333"], "--step-duration 0.333"),
+        (["--double-support", "-0.1"], "--double-support -0.1"),
     ],
 )
 def test_walk_command_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, bad):
@@ -290,3 +340,21 @@ def test_bench_mpc_bad_input_exits_2(capsys, args):
     assert tune.cli.main(["bench", "mpc", *args]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and args[0] in err
+
+
+def test_cadence_options_set_the_gait_and_its_sample_time():
+    import argparse
+
+    from tune._cmd_plan import gait_from_args
+
+    def gait(**cadence):
+        args = argparse.Namespace(velocity=0.6, duration=10.0, t_start=None, t_stop=None,
+                                  velocity_ramp=1.0, step_duration=None, double_support=None)
+        vars(args).update(cadence)
+        return gait_from_args(args)
+
+    assert (gait().step_duration, gait().double_support, gait().dt) == (0.4, 0.1, 0.1)
+    g = gait(step_duration=0.35, double_support=0.05)
+    assert (g.step_duration, g.double_support, g.dt) == (0.35, 0.05, 0.05)
+    assert gait(step_duration=0.3).dt == 0.1
+    assert gait(step_duration=0.32, double_support=0.08).dt == 0.01

@@ -128,8 +128,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     # The paper's robust weights: the plan this MPC walks for the whole 10 s on G1
     # (beta = gamma = 0 falls at ~2.6 s, which would time 2.6 s, not the walk).
     add_weight_arguments(parser, beta=70.0, gamma=30.0)
+    parser.add_argument("--velocity-ramp", type=float, default=0.0, metavar="S",
+                        help="ramp the reference velocity over S seconds (default 0)")
+    from ._cmd_plan import add_cadence_arguments
     from ._cmd_walk import add_mpc_arguments
 
+    add_cadence_arguments(parser)
     add_mpc_arguments(parser)
 
 
@@ -150,14 +154,13 @@ def run(args: argparse.Namespace) -> dict:
     from ._cmd_plan import weights_from_args
 
     robot, simulator = _check(args)
-    import planner
 
-    t_start = min(2.0, args.duration / 5)
-    gait = planner.Gait(velocity=args.velocity, duration=args.duration, t_start_walk=t_start,
-                        t_stop_walk=args.duration - t_start)
+    from ._cmd_plan import gait_from_args
     from ._cmd_walk import mpc_settings_from_args
 
-    settings = mpc_settings_from_args(args)
+    args.t_start = args.t_stop = None
+    gait = gait_from_args(args)
+    settings = mpc_settings_from_args(args, robot)
     runs = [
         _timed_walk(robot, gait, weights_from_args(args), args, simulator, settings)
         for _ in range(args.repeat)
@@ -172,7 +175,9 @@ def run(args: argparse.Namespace) -> dict:
     out["rtf_over_reference"] = out["rtf"] / out["reference_rtf"]
     # Keep the MPC settings that shape the cost of a solve next to the figures.
     s = r.controller.settings
-    out["mpc"] = {k: getattr(s, k) for k in ("horizon", "knot_dt", "replan_period", "iterations")}
+    out["mpc"] = {k: getattr(s, k) for k in ("horizon", "knot_dt", "replan_period", "iterations",
+                                             "multiple_shooting", "contact_constraints")}
+    out["mpc"]["joint_limits"] = r.controller.weights.joint_limits
     return out
 
 

@@ -41,17 +41,59 @@ def weights_from_args(args: argparse.Namespace):
     return planner.Weights(alpha=pair("alpha"), beta=pair("beta"), gamma=pair("gamma"))
 
 
+def add_cadence_arguments(p: argparse.ArgumentParser) -> None:
+    """``--step-duration`` and ``--double-support`` (the gait's cadence)."""
+    p.add_argument("--step-duration", type=float, default=None, metavar="S",
+                   help="single-support time of a step [s] (default: planner.Gait's, 0.4)")
+    p.add_argument("--double-support", type=float, default=None, metavar="S",
+                   help="double-support time between steps [s] (default: planner.Gait's, 0.1)")
+
+
+def _knot(step_duration: float, double_support: float) -> float:
+    """The planner sample time: the largest of 0.1 / 0.05 / 0.025 / 0.01 s that divides
+    both durations.
+
+    Raises:
+        TuneError: no such sample time (a duration not a multiple of 0.01 s, or <= 0).
+    """
+    from ._errors import TuneError
+
+    for name, d in (("--step-duration", step_duration), ("--double-support", double_support)):
+        if not d > 0:
+            raise TuneError(f"bad {name} {d:g}: must be > 0 s")
+    for dt in (0.1, 0.05, 0.025, 0.01):
+        if all(abs(d / dt - round(d / dt)) < 1e-6 for d in (step_duration, double_support)):
+            return dt
+    raise TuneError(
+        f"bad --step-duration {step_duration:g} / --double-support {double_support:g}: "
+        "both must be whole multiples of 0.01 s (the planner's sample time divides them)"
+    )
+
+
 def gait_from_args(args: argparse.Namespace):
     """The paper's `planner.Gait` from ``velocity``, ``duration``, ``t_start``, ``t_stop``:
-    walking starts at min(2, duration / 5) s and stops as long before the end by default."""
+    walking starts at min(2, duration / 5) s and stops as long before the end by default.
+    ``step_duration`` / ``double_support`` (if given) set the cadence; the planner's
+    sample time becomes the largest of 0.1 / 0.05 / 0.025 / 0.01 s that divides them."""
     import planner
 
     duration = args.duration
     t_start = args.t_start if args.t_start is not None else min(2.0, duration / 5)
     t_stop = args.t_stop if args.t_stop is not None else duration - t_start
+    cadence = {
+        name: getattr(args, name)
+        for name in ("step_duration", "double_support")
+        if getattr(args, name, None) is not None
+    }
+    if cadence:
+        defaults = planner.Gait()
+        cadence["dt"] = _knot(
+            cadence.get("step_duration", defaults.step_duration),
+            cadence.get("double_support", defaults.double_support),
+        )
     return planner.Gait(
         velocity=args.velocity, duration=duration, t_start_walk=t_start, t_stop_walk=t_stop,
-        velocity_ramp=getattr(args, "velocity_ramp", 0.0),
+        velocity_ramp=getattr(args, "velocity_ramp", 0.0), **cadence,
     )
 
 
@@ -70,6 +112,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_weight_arguments(p)
     p.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit (0.4)")
     p.add_argument("--duration", type=float, default=10.0, help="walk duration [s] (10)")
+    add_cadence_arguments(p)
     p.add_argument(
         "--t-start",
         type=float,

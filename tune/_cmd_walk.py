@@ -69,22 +69,42 @@ def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--multiple-shooting", action="store_true",
                    help="warm-start each re-solve from the previous prediction's states as "
                    "shooting nodes (FDDP; no diverged re-solves; use with --iterations 3)")
+    p.add_argument("--contact-constraints", default=None,
+                   choices=("penalty", "augmented_lagrangian"),
+                   help="how the prediction keeps its contact wrenches in the sole's CoP "
+                   "box and friction pyramid (default: wbc.MPCSettings, penalty)")
+    p.add_argument("--joint-limits", type=float, default=None, metavar="W",
+                   help="weight (penalty ρ) of the joint position limits in the prediction "
+                   "(default 0: off; 1e4 with --contact-constraints augmented_lagrangian)")
 
 
-def mpc_settings_from_args(args: argparse.Namespace) -> Any:
+def mpc_settings_from_args(args: argparse.Namespace, robot: Any = None) -> Any:
     """`wbc.MPCSettings` from the ``add_mpc_arguments`` options (None: the defaults).
 
+    ``robot`` sizes the default whole-body weights when ``--joint-limits`` changes them.
+
     Raises:
-        TuneError: ``--iterations`` below 1.
+        TuneError: ``--iterations`` below 1, ``--joint-limits`` negative or not finite.
     """
     shooting = bool(getattr(args, "multiple_shooting", False))
-    if args.iterations is None and not shooting:
+    constraints = getattr(args, "contact_constraints", None)
+    limits = getattr(args, "joint_limits", None)
+    if args.iterations is None and not shooting and constraints is None and limits is None:
         return None
     if args.iterations is not None and args.iterations < 1:
         raise TuneError(f"bad --iterations {args.iterations}: must be an integer >= 1")
+    if limits is not None and not (math.isfinite(limits) and limits >= 0):
+        raise TuneError(f"bad --joint-limits {limits:g}: must be a finite weight >= 0")
+    import dataclasses
+
     import wbc
 
     extra = {} if args.iterations is None else {"iterations": args.iterations}
+    if constraints is not None:
+        extra["contact_constraints"] = constraints
+    if limits is not None:
+        base = wbc.default_weights(robot) if robot is not None else wbc.MPC_WEIGHTS
+        extra["weights"] = dataclasses.replace(base, joint_limits=float(limits))
     return wbc.MPCSettings(multiple_shooting=shooting, **extra)
 
 
@@ -112,7 +132,7 @@ def replan_settings_from_args(args: argparse.Namespace) -> Any:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from ._cmd_plan import add_weight_arguments
+    from ._cmd_plan import add_cadence_arguments, add_weight_arguments
 
     p = subparsers.add_parser(
         "walk",
@@ -134,6 +154,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--velocity-ramp", type=float, default=0.0, metavar="S",
                    help="ramp the reference velocity up over S seconds from the start of the "
                    "walk (and down after its stop); default 0, the paper's step")
+    add_cadence_arguments(p)
     p.add_argument("--push", action="append", default=[], metavar="FX,FY,FZ@START:DURATION",
                    help="a push on the torso, world frame [N] from START for DURATION [s]; "
                    "repeatable")
@@ -207,7 +228,7 @@ def run(args: argparse.Namespace) -> int:
     robot = parse_robot(args.robot)
     weights = weights_from_args(args)
     gait = gait_from_args(args)
-    settings = mpc_settings_from_args(args)
+    settings = mpc_settings_from_args(args, robot)
     replan = replan_settings_from_args(args)
     if replan is not None:
         k = round(replan.period / gait.dt)
@@ -249,6 +270,8 @@ def run(args: argparse.Namespace) -> int:
         sim_s=result.sim_s,
         mpc={"iterations_per_solve": result.controller.settings.iterations,
              "multiple_shooting": result.controller.settings.multiple_shooting,
+             "contact_constraints": result.controller.settings.contact_constraints,
+             "joint_limits": result.controller.weights.joint_limits,
              "solves": stats.solves, "failures": stats.failures,
              "longest_failure_run": stats.longest_failure_run,
              "iterations": stats.iterations, "solve_s": stats.solve_time,
