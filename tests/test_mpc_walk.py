@@ -14,18 +14,28 @@ PROFILE = dict(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
 
 def _episode(
     beta: float, gamma: float, duration: float, pushes=(), friction=1.0, robot="g1", iterations=1,
-    velocity=PROFILE["velocity"], ramp=0.0, shooting=False,
+    velocity=PROFILE["velocity"], ramp=0.0, shooting=False, cadence=None,
+    constraints="penalty", joint_limits=0.0,
 ):
     robot = robots.load(robot)
-    gait = planner.Gait(**{**PROFILE, "velocity": velocity, "velocity_ramp": ramp})
+    extra = {} if cadence is None else dict(
+        step_duration=cadence[0], double_support=cadence[1], dt=cadence[2]
+    )
+    gait = planner.Gait(**{**PROFILE, "velocity": velocity, "velocity_ramp": ramp}, **extra)
     plan = planner.plan(robot, gait, planner.Weights.uniform(alpha=1.0, beta=beta, gamma=gamma))
+    weights = None
+    if joint_limits:
+        import dataclasses
+
+        weights = dataclasses.replace(wbc.default_weights(robot), joint_limits=joint_limits)
     with sim.make_backend("pybullet", robot) as backend:
         episode = sim.run_episode(
             backend,
             wbc.MPC(
                 robot,
                 plan,
-                wbc.MPCSettings(iterations=iterations, multiple_shooting=shooting),
+                wbc.MPCSettings(iterations=iterations, multiple_shooting=shooting,
+                                contact_constraints=constraints, weights=weights),
             ),
             duration=duration,
             pushes=pushes,
@@ -92,6 +102,26 @@ def test_the_unweighted_plan_walks_with_multiple_shooting_and_a_ramp(robot):
     assert not episode.fell, episode.summary()
     measured, planned = _walking_velocity(episode, plan)
     assert planned > 0.49
+    assert measured == pytest.approx(planned, abs=0.03)
+    assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
+
+
+@pytest.mark.slow
+def test_the_unweighted_plan_walks_at_0_6_with_contact_constraints_and_a_quicker_cadence():
+    # beta = gamma = 0 at v_des = 0.6 m/s, 0.35 s single + 0.05 s double support (steps
+    # of 0.24 m instead of 0.3 m), 1 s ramp, multiple shooting, 3 iterations: with the
+    # contact wrenches as augmented Lagrangians (and the joint limits in the prediction)
+    # it walks the 10 s. Measured: with the wrench penalty instead it falls at 5.6 s,
+    # with the penalty and the joint limits at 7.3 s, with the augmented Lagrangian alone
+    # it walks; at the default cadence (0.4 + 0.1 s) everything falls at 0.6 m/s; 0.65
+    # and 0.7 m/s fall (about 4.5-5.6 s); MuJoCo falls at 0.6 m/s.
+    robot, plan, episode = _episode(
+        0.0, 0.0, 10.0, iterations=3, velocity=0.6, ramp=1.0, shooting=True,
+        cadence=(0.35, 0.05, 0.05), constraints="augmented_lagrangian", joint_limits=1e4,
+    )
+    assert not episode.fell, episode.summary()
+    measured, planned = _walking_velocity(episode, plan)
+    assert planned > 0.59
     assert measured == pytest.approx(planned, abs=0.03)
     assert abs(episode.com[-1, 2] - robot.com_height) < 0.03
 
