@@ -301,6 +301,18 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
     for f in robot.feet:
         wrench = ContactWrenchResidual(f.side, 0.3, 0.5 * f.length, 0.5 * f.width)
         terms.append(CostTerm(f"{f.side.value}_wrench", wrench, 5.0, Barrier()))
+    # An augmented Lagrangian (compiled as a barrier on the shifted residual) and the
+    # joint limits (structured, Python) with multipliers.
+    from wbc._costs import AugmentedLagrangian
+
+    wrench = ContactWrenchResidual(robot.feet[0].side, 0.5, 0.08, 0.02)
+    al = AugmentedLagrangian(wrench.nr)
+    al.shift[:] = rng.uniform(0.0, 3.0, wrench.nr)
+    terms.append(CostTerm("wrench_al", wrench, 2.0, al))
+    limits = wbc.JointLimitResidual(robot.model, 0.3)
+    al_limits = AugmentedLagrangian(limits.nr)
+    al_limits.shift[:] = rng.uniform(0.0, 0.1, limits.nr)
+    terms.append(CostTerm("limits_al", limits, 3.0, al_limits))
     costs = CostModel(terms)
     contacts = ContactSet.at(robot, robot.q_standing, [f.side for f in robot.feet])
     stage = ContactStage(dyn, costs, contacts, dt=0.01)
@@ -320,6 +332,11 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
         assert all(values[n] == 0.0 for n in off)
         # The barrier is active: the random torques pull the soles off the ground.
         assert sum(values[f"{f.side.value}_wrench"] for f in robot.feet) > 0
+        # The kernel restored the residuals it saw shifted.
+        i = [t.name for t in costs.terms].index("wrench_al")
+        r = np.zeros(9)
+        costs.terms[i].residual.calc(dyn.kinematics, x, u, r)
+        np.testing.assert_array_equal(data.costs.r[i], r)
 
 
 def test_batched_frame_velocity_derivatives_equal_single_frame(setup):

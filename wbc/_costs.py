@@ -907,9 +907,16 @@ class _Plan:
         self.activation_calls = []
         compiled = []
         w_dense, w_ident = np.ones(cd.r_dense.shape), np.ones(cd.r_ident.shape)
+        # Augmented Lagrangians run in the kernel as barriers on the shifted residual
+        # r + μ (their value less the constant 0.5 w μ·μ): (term, rows, array, activation).
+        self.shifts = []
         for i, t in active:
             kind = _KERNEL_KINDS.get(type(t.activation))
             rows = cd.rows[i] if cd.rows[i] is not None else cd.ident_rows[i]
+            if isinstance(t.activation, AugmentedLagrangian) and rows is not None:
+                kind = _kernels.BARRIER
+                arr = cd.r_dense if cd.rows[i] is not None else cd.r_ident
+                self.shifts.append((i, rows, arr, t.activation, t.weight))
             if kind is None or rows is None:
                 self.activation_calls.append((i, t, t.residual, cd.r[i], cd.J[i]))
                 continue
@@ -926,6 +933,28 @@ class _Plan:
             w_dense, w_ident, *ints, np.array(cols[6], dtype=np.bool_),
             np.array(cols[7], dtype=float), np.array(cols[8], dtype=float),
         )
+
+
+def _shift(shifts) -> list:
+    """Shift the augmented Lagrangians' residuals by their multipliers, for the kernel;
+    return the unshifted values."""
+    saved = []
+    for _, rows, arr, act, _ in shifts:
+        saved.append(arr[rows].copy())
+        arr[rows] += act.shift
+    return saved
+
+
+def _unshift(shifts, saved, values) -> float:
+    """Restore the residuals `_shift` moved; correct the terms' values by the augmented
+    Lagrangians' constant -0.5 w μ·μ; return the total correction."""
+    correction = 0.0
+    for (i, rows, arr, act, weight), r in zip(shifts, saved, strict=True):
+        arr[rows] = r
+        c = 0.5 * weight * float(act.shift @ act.shift)
+        values[i] -= c
+        correction += c
+    return correction
 
 
 _WEIGHT = operator.attrgetter("weight")
@@ -993,10 +1022,12 @@ class CostModel:
             batch.evaluate(kin, rd, cd.J_dense, False)
         for res, r, _ in plan.residual_calls:
             res.calc(kin, x, u, r)
+        saved = _shift(plan.shifts)
         total = _kernels.accumulate(
             rd, cd.J_dense, cd.r_ident, *plan.kernel_layout, 1.0, False, values, _NO_Z,
             _NO_ZZ, cd.g, cd.H,
         )
+        total -= _unshift(plan.shifts, saved, values)
         for i, t, _, r, _ in plan.activation_calls:
             values[i] = t.weight * t.activation.value(r)
             total += values[i]
@@ -1015,9 +1046,11 @@ class CostModel:
         for res, r, J in plan.residual_calls:
             res.calc(kin, x, u, r)
             res.jacobian(kin, x, u, J)
+        saved = _shift(plan.shifts)
         total = _kernels.accumulate(
             rd, Jd, cd.r_ident, *plan.kernel_layout, scale, True, values, Lz, Lzz, cd.g, cd.H
         )
+        total -= _unshift(plan.shifts, saved, values)
         for i, t, res, r, J in plan.activation_calls:
             v, g, h, c = t.activation.local(r)
             sp = cd.spans[i]
