@@ -226,3 +226,17 @@ def test_bench_planner_reports_both_solvers_agreeing(capsys):
 def test_bench_planner_bad_repeat_exits_2(capsys):
     assert main(["bench", "planner", "--repeat", "0"]) == 2
     assert "--repeat" in capsys.readouterr().err
+
+
+def test_bench_planner_without_the_bench_extra_names_it_and_exits_2(capsys, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+
+    def find_spec(name, *args):
+        return None if name == "qpsolvers" else real(name, *args)
+
+    monkeypatch.setattr(importlib.util, "find_spec", find_spec)
+    assert main(["bench", "planner", "--json", "--repeat", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "qpsolvers" in err and "[bench]" in err and "Traceback" not in err

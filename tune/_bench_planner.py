@@ -32,6 +32,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _require_osqp() -> None:
+    """The OSQP comparison needs the ``bench`` extra.
+
+    Raises:
+        TuneError: qpsolvers or osqp missing (the message names the extra).
+    """
+    import importlib.util
+
+    from ._errors import TuneError
+
+    missing = [m for m in ("qpsolvers", "osqp") if importlib.util.find_spec(m) is None]
+    if missing:
+        raise TuneError(
+            f"bench planner compares ProxSuite with OSQP, which needs {' and '.join(missing)}: "
+            "install the bench extra, e.g. .venv/bin/pip install -e '.[bench]'"
+        )
+
+
 def _osqp(qp, *, eps: float):
     import qpsolvers
     import scipy.sparse as sp
@@ -77,6 +95,7 @@ def run(args: argparse.Namespace) -> dict:
 
     if args.repeat < 1:
         raise planner.PlannerError(f"--repeat must be >= 1, got {args.repeat}")
+    _require_osqp()
     robot = robots.load(args.robot)
     weights = planner.Weights.uniform(alpha=args.alpha, beta=args.beta, gamma=args.gamma)
     gait = planner.Gait(velocity=args.velocity)

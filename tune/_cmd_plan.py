@@ -77,9 +77,17 @@ def gait_from_args(args: argparse.Namespace):
     sample time becomes the largest of 0.1 / 0.05 / 0.025 / 0.01 s that divides them."""
     import planner
 
+    from ._errors import TuneError
+
     duration = args.duration
     t_start = args.t_start if args.t_start is not None else min(2.0, duration / 5)
+    if args.t_start is not None and not 0 <= t_start < duration:
+        raise TuneError(f"bad --t-start {t_start:g}: the walk must start in [0, --duration "
+                        f"{duration:g}) s")
     t_stop = args.t_stop if args.t_stop is not None else duration - t_start
+    if args.t_stop is not None and not t_start <= t_stop <= duration:
+        raise TuneError(f"bad --t-stop {t_stop:g}: the walk must stop between its start "
+                        f"{t_start:g} s and --duration {duration:g} s")
     cadence = {
         name: getattr(args, name)
         for name in ("step_duration", "double_support")

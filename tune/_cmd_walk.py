@@ -224,6 +224,10 @@ def run(args: argparse.Namespace) -> int:
         raise TuneError(f"bad --friction {args.friction:g}: the ground's μ must be > 0")
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise TuneError(f"bad --duration {args.duration:g}: must be > 0 s")
+    for text, push in zip(args.push, pushes, strict=True):
+        if push.start >= args.duration:
+            raise TuneError(f"bad --push {text}: it starts at {push.start:g} s, after the "
+                            f"walk's end (--duration {args.duration:g} s)")
     simulator = parse_simulator(args.sim)
     robot = parse_robot(args.robot)
     weights = weights_from_args(args)
