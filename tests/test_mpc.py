@@ -264,6 +264,8 @@ def test_augmented_lagrangian_keeps_the_predicted_wrenches_feasible(g1):
         ({"touchdown_height": 0}, "touchdown_height"),
         ({"contact_constraints": "barrier"}, "contact_constraints"),
         ({"multiplier_cap": 0.0}, "multiplier_cap"),
+        ({"contact_anchor": "ground"}, "contact_anchor"),
+        ({"posture_weights": (1.0, -1.0)}, "posture_weights"),
     ],
 )
 def test_settings_validation_names_the_field(kwargs, field):
@@ -343,6 +345,17 @@ def test_bench_mpc_bad_input_exits_2(capsys, args):
     assert tune.cli.main(["bench", "mpc", *args]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and args[0] in err
+
+
+def test_posture_weights_are_a_setting_checked_against_the_model(g1):
+    plan = planner.plan(g1, _standing_gait(0.5), WEIGHTS)
+    with pytest.raises(wbc.WBCError, match="posture_weights must have 2 nv"):
+        wbc.MPC(g1, plan, wbc.MPCSettings(posture_weights=(1.0,) * 5))
+    mpc = wbc.MPC(g1, plan)
+    nv = mpc.robot.nv
+    w = tuple(float(i % 3) for i in range(2 * nv))
+    custom = wbc.MPC(g1, plan, wbc.MPCSettings(posture_weights=w))
+    np.testing.assert_array_equal(custom._knots[0].costs["state"].activation.w, w)
 
 
 def test_cadence_options_set_the_gait_and_its_sample_time():

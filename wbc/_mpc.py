@@ -119,8 +119,12 @@ class MPCSettings:
             ``"plan"`` (at its planned foothold, flat) or ``"measured"`` (a sole in
             stance at the measured state is held at its measured placement for the rest
             of that stance; later stances at the plan's footholds).
-        posture_weights: per-component weights of the state regularization
-            (ndx,), or None for the default (base orientation and joints).
+        posture_weights: per-component weights of the ``state`` regularization (its
+            weight is 0 by default), one per tangent coordinate of the prediction
+            model's state (2 nv: base position, base orientation, joints, then their
+            velocities), or None for the default (0 on the base position, 10 on its
+            orientation, 1 on the joints and the base velocities, 0.1 on the joint
+            velocities).
     """
 
     horizon: float = 0.4  # [s]
@@ -138,6 +142,7 @@ class MPCSettings:
     contact_constraints: str = "penalty"
     multiplier_cap: float = 1e3
     contact_anchor: str = "plan"
+    posture_weights: tuple[float, ...] | None = None
     locked_kp: float = 40.0  # [N m/rad]
     locked_kd: float = 1.0  # [N m s/rad], capped per joint for stability at the sim rate
     dynamics: DynamicsSettings = dataclasses.field(
@@ -163,6 +168,12 @@ class MPCSettings:
                 f"MPC contact_constraints must be one of {', '.join(CONTACT_CONSTRAINTS)}, "
                 f"got {self.contact_constraints!r}"
             )
+        if self.posture_weights is not None:
+            w = np.asarray(self.posture_weights, dtype=float)
+            if w.ndim != 1 or not np.all(np.isfinite(w) & (w >= 0)):
+                raise WBCError(
+                    f"MPC posture_weights must be finite weights >= 0, got {self.posture_weights!r}"
+                )
         if self.contact_anchor not in ("plan", "measured"):
             raise WBCError(
                 f"MPC contact_anchor must be one of plan, measured, got {self.contact_anchor!r}"
@@ -308,9 +319,18 @@ class MPC:
         self.state = dyn.state
         nv = robot.nv
         x_ref = np.concatenate([robot.q_standing, np.zeros(nv)])
-        posture_w = np.concatenate(
-            [[0.0] * 3, [10.0] * 3, [1.0] * (nv - 6), [1.0] * 6, [0.1] * (nv - 6)]
-        )
+        if s.posture_weights is None:
+            posture_w = np.concatenate(
+                [[0.0] * 3, [10.0] * 3, [1.0] * (nv - 6), [1.0] * 6, [0.1] * (nv - 6)]
+            )
+        else:
+            posture_w = np.asarray(s.posture_weights, dtype=float)
+            if posture_w.shape != (2 * nv,):
+                raise WBCError(
+                    f"MPC posture_weights must have 2 nv = {2 * nv} entries for this "
+                    f"prediction model ({len(robot.locked_joints)} joints locked), "
+                    f"got {posture_w.size}"
+                )
         self.weights = weights = s.weights if s.weights is not None else default_weights(robot)
         self._contacts_cache: dict[frozenset, ContactSet] = {}
         self._samples: dict[float, object] = {}  # plan samples by time (`_sample`)
