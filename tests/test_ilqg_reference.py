@@ -8,7 +8,8 @@ import pytest
 import robots
 import wbc
 
-#: Crocoddyl 3.2.1 BoxFDDP's optimal cost on the same problem (measured with the script).
+#: Crocoddyl 3.2.1 BoxFDDP's optimal cost on the same problem (measured with the script,
+#: stored to four significant digits; ours: 0.247866).
 CROCODDYL_COST = 0.2479
 
 
@@ -20,7 +21,7 @@ def ref():
 def test_reference_problem_matches_crocoddyl_cost(ref):
     res = wbc.solve(ref.problem, ref.xs_init, ref.us_init, wbc.SolverSettings(max_iterations=50))
     assert res.converged, res.status
-    assert abs(res.cost - CROCODDYL_COST) < 0.02 * CROCODDYL_COST
+    assert round(res.cost, 4) == CROCODDYL_COST  # the four digits stored
     assert np.all(res.us >= res.u_lower) and np.all(res.us <= res.u_upper)
     np.testing.assert_array_equal(res.u_lower[0], -robots.load("g1").effort_limit)
     assert all(b <= a for a, b in zip(res.costs, res.costs[1:], strict=False))
