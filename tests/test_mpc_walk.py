@@ -15,7 +15,7 @@ PROFILE = dict(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
 def _episode(
     beta: float, gamma: float, duration: float, pushes=(), friction=1.0, robot="g1", iterations=1,
     velocity=PROFILE["velocity"], ramp=0.0, shooting=False, cadence=None,
-    constraints="penalty", joint_limits=0.0,
+    constraints="penalty", joint_limits=0.0, backend="pybullet",
 ):
     robot = robots.load(robot)
     extra = {} if cadence is None else dict(
@@ -28,9 +28,9 @@ def _episode(
         import dataclasses
 
         weights = dataclasses.replace(wbc.default_weights(robot), joint_limits=joint_limits)
-    with sim.make_backend("pybullet", robot) as backend:
+    with sim.make_backend(backend, robot) as simulator:
         episode = sim.run_episode(
-            backend,
+            simulator,
             wbc.MPC(
                 robot,
                 plan,
@@ -107,17 +107,22 @@ def test_the_unweighted_plan_walks_with_multiple_shooting_and_a_ramp(robot):
 
 
 @pytest.mark.slow
-def test_the_unweighted_plan_walks_at_0_6_with_contact_constraints_and_a_quicker_cadence():
+@pytest.mark.parametrize(("backend", "iterations"), [("pybullet", 3), ("mujoco", 5)])
+def test_the_unweighted_plan_walks_at_0_6_with_contact_constraints_and_a_quicker_cadence(
+    backend, iterations
+):
     # beta = gamma = 0 at v_des = 0.6 m/s, 0.35 s single + 0.05 s double support (steps
     # of 0.24 m instead of 0.3 m), 1 s ramp, multiple shooting, 3 iterations: with the
     # contact wrenches as augmented Lagrangians (and the joint limits in the prediction)
     # it walks the 10 s. Measured: with the wrench penalty instead it falls at 5.6 s,
     # with the penalty and the joint limits at 7.3 s, with the augmented Lagrangian alone
     # it walks; at the default cadence (0.4 + 0.1 s) everything falls at 0.6 m/s; 0.65
-    # and 0.7 m/s fall (about 4.5-5.6 s); MuJoCo falls at 0.6 m/s.
+    # and 0.7 m/s fall (about 3.4-6.4 s). MuJoCo needs five iterations (with three it
+    # falls at 3.6 s), as at 0.5 m/s.
     robot, plan, episode = _episode(
-        0.0, 0.0, 10.0, iterations=3, velocity=0.6, ramp=1.0, shooting=True,
+        0.0, 0.0, 10.0, iterations=iterations, velocity=0.6, ramp=1.0, shooting=True,
         cadence=(0.35, 0.05, 0.05), constraints="augmented_lagrangian", joint_limits=1e4,
+        backend=backend,
     )
     assert not episode.fell, episode.summary()
     measured, planned = _walking_velocity(episode, plan)
