@@ -385,6 +385,7 @@ class WalkObjective:
             info = dict(episode.summary())
         except Exception as e:  # a summary is nice to have, never worth a failed evaluation
             info = {"summary_error": str(e)}
+        info["plan"] = _plan_facts(plan, s.make_gait())
         return Evaluation(
             cost=parts.cost,
             tracking=parts.tracking,
@@ -414,6 +415,13 @@ def _trace(log: Mapping[str, np.ndarray], v_des: Callable, plan: Any) -> dict[st
         "q": log["q"][idx],
         "v_des": v_des(t[idx]) if t.size else np.zeros((0, 2)),
     }
+    if "rcof" in log and t.size:
+        # The largest measured RCoF of each kept sample's window: slips are short peaks.
+        rcof = np.asarray(log["rcof"], dtype=float)
+        ends = np.append(idx[1:], t.size)
+        trace["rcof"] = np.array(
+            [_nanmax(rcof[a:b]) for a, b in zip(idx, ends, strict=True)], dtype=float
+        )
     try:
         steps = plan.footsteps
         trace["footsteps"] = np.asarray(
@@ -425,9 +433,31 @@ def _trace(log: Mapping[str, np.ndarray], v_des: Callable, plan: Any) -> dict[st
         samples = [plan.sample(float(x)) for x in trace["t"]]
         trace["plan_com"] = np.asarray([np.asarray(sm.com_position)[:3] for sm in samples])
         trace["plan_zmp"] = np.asarray([np.asarray(sm.zmp)[:2] for sm in samples])
+        trace["plan_rcof"] = np.asarray([float(sm.rcof) for sm in samples])
     except Exception as e:  # plan attribute names are the planner's; a report can do without
         _log.debug("no footsteps in trace: %s", e)
     return trace
+
+
+def _plan_facts(plan: Any, gait: Any) -> dict[str, float | None]:
+    """What the plan asks of the closed loop, in a few numbers: its peak RCoF and its mean
+    forward CoM velocity while walking (t_start_walk to t_stop_walk)."""
+    try:
+        times = np.asarray(plan.times, dtype=float)
+        walking = (times >= gait.t_start_walk) & (times <= gait.t_stop_walk)
+        vx = np.asarray(plan.com_velocity, dtype=float)[:, 0]
+        return {
+            "max_rcof": float(np.max(plan.rcof)),
+            "walk_velocity": float(np.mean(vx[walking])) if walking.any() else None,
+        }
+    except Exception as e:  # plan attribute names are the planner's; a report can do without
+        _log.debug("no plan facts: %s", e)
+        return {}
+
+
+def _nanmax(x: np.ndarray) -> float:
+    finite = x[np.isfinite(x)]
+    return float(finite.max()) if finite.size else math.nan
 
 
 def make_objective(

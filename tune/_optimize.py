@@ -17,12 +17,13 @@ exactly where the killed one was, re-running only what had not finished.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import logging
 import os
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,12 +37,16 @@ from ._scenario import ControllerKind, ObjectiveKind, Scenario, scenario_from_di
 from ._store import DB_NAME, TMP_SUFFIX, Record, RunStore
 from ._walk import mpc_available
 
-__all__ = ["OptimizeResult", "Progress", "load_run", "optimize"]
+__all__ = ["OptimizeResult", "Progress", "evaluate_points", "load_run", "optimize"]
 
 _log = logging.getLogger(__name__)
 
 EPISODES_DIR = "episodes"
 _FORMAT = 1
+#: ``kind`` in a run's meta: a Bayesian optimization (the default, also when absent) or
+#: the evaluation of fixed points (`evaluate_points`).
+BO_RUN = "bo"
+POINTS_RUN = "points"
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -108,6 +113,7 @@ def optimize(
     resume: bool = False,
     dask: str | None = None,
     executor: cf.Executor | None = None,
+    pool: EvaluationPool | None = None,
     objective: Objective | None = None,
     callback: Callable[[Progress], None] | None = None,
 ) -> OptimizeResult:
@@ -127,6 +133,8 @@ def optimize(
         resume: continue the run in ``out``.
         dask: a Dask scheduler address, or ``"local"`` for a local cluster of ``workers``.
         executor: run evaluations on this `concurrent.futures.Executor` instead.
+        pool: run evaluations on this `EvaluationPool` (shared by several runs; the caller
+            owns and closes it); ``workers`` is still the batch size.
         objective: score points with this (default: `make_objective(scenario)`).
         callback: called with a `Progress` after each finished evaluation.
 
@@ -148,11 +156,17 @@ def optimize(
     )
     t_run = time.perf_counter()
     try:
+        if store.meta().get("kind", BO_RUN) != BO_RUN:
+            raise TuneError(
+                f"{run_dir} holds evaluations of fixed weights (a scenario 1 run of "
+                "`robustwalk reproduce`), not a Bayesian optimization: continue it with "
+                "`robustwalk reproduce --resume`"
+            )
         total = calls if calls is not None else scenario.calls
         store.set_meta({"calls": max(total, store.meta().get("calls", 0))})
         if objective is None:
             objective = make_objective(scenario, seed=run_seed, run_dir=run_dir)
-        with EvaluationPool(workers=workers, dask=dask, executor=executor) as pool:
+        with _pool_context(pool, workers=workers, dask=dask, executor=executor) as pool:
             _log.info("tuning %s in %s on %s", scenario.name, run_dir, pool.description)
             bo_seconds, eval_seconds = _loop(
                 store,
@@ -304,13 +318,10 @@ def _loop(
         ]
         if todo:
 
-            def finished(it: PendingEvaluation, ev: Evaluation, attempts: int) -> None:
+            def finished(record: Record, ev: Evaluation) -> None:
                 nonlocal best, eval_seconds
                 eval_seconds += ev.wall_time
-                episode = _save_trace(run_dir, it.call, ev)
-                store.finish(it.call, ev, attempts=attempts, episode=episode)
-                record = next(r for r in store.records() if r.call == it.call)
-                done[it.call] = record
+                done[record.call] = record
                 best = min(best, ev.cost)
                 if callback is not None:
                     callback(
@@ -319,22 +330,176 @@ def _loop(
                         )
                     )
 
-            def died(
-                it: PendingEvaluation, attempt: int, message: str, suspects: tuple[int, ...]
-            ) -> None:
-                if len(suspects) == 1:
-                    kind = "worker-died"
-                else:  # one crash took them all; the solo retries tell which
-                    kind = "pool-broken"
-                    message = f"{pool_break(suspects)}: {message}"
-                _log.warning("call %d: %s (attempt %d): %s", it.call, kind, attempt, message)
-                store.log_event(it.call, attempt, kind, message)
-
-            run_batch(pool, objective, todo, on_finished=finished, on_worker_death=died)
+            _evaluate(store, pool, objective, run_dir, todo, on_record=finished)
         bo.tell(points, [done[c].cost for c in calls])
         next_call += n
         batch += 1
     return bo.seconds, eval_seconds
+
+
+def _evaluate(
+    store: RunStore,
+    pool: EvaluationPool,
+    objective: Objective,
+    run_dir: Path,
+    todo: list[PendingEvaluation],
+    *,
+    on_record: Callable[[Record, Evaluation], None],
+) -> None:
+    """Evaluate ``todo`` on ``pool``: each finished evaluation's trace is saved and its row
+    committed before ``on_record(record, evaluation)`` is called; worker deaths are logged
+    as events of the run."""
+
+    def finished(it: PendingEvaluation, ev: Evaluation, attempts: int) -> None:
+        episode = _save_trace(run_dir, it.call, ev)
+        store.finish(it.call, ev, attempts=attempts, episode=episode)
+        record = next(r for r in store.records() if r.call == it.call)
+        on_record(record, ev)
+
+    def died(it: PendingEvaluation, attempt: int, message: str, suspects: tuple[int, ...]) -> None:
+        if len(suspects) == 1:
+            kind = "worker-died"
+        else:  # one crash took them all; the solo retries tell which
+            kind = "pool-broken"
+            message = f"{pool_break(suspects)}: {message}"
+        _log.warning("call %d: %s (attempt %d): %s", it.call, kind, attempt, message)
+        store.log_event(it.call, attempt, kind, message)
+
+    run_batch(pool, objective, todo, on_finished=finished, on_worker_death=died)
+
+
+def _pool_context(
+    pool: EvaluationPool | None,
+    *,
+    workers: int,
+    dask: str | None,
+    executor: cf.Executor | None,
+) -> contextlib.AbstractContextManager[EvaluationPool]:
+    """The caller's pool (left open), or a new one closed on exit."""
+    if pool is not None:
+        return contextlib.nullcontext(pool)
+    return EvaluationPool(workers=workers, dask=dask, executor=executor)
+
+
+def evaluate_points(
+    scenario: Scenario | None,
+    points: Sequence[Mapping[str, float]] | None,
+    *,
+    out: str | Path,
+    workers: int = 1,
+    resume: bool = False,
+    dask: str | None = None,
+    pool: EvaluationPool | None = None,
+    callback: Callable[[Progress], None] | None = None,
+) -> OptimizeResult:
+    """Evaluate fixed weight points of a scenario as a run directory (no optimizer).
+
+    The run directory is the one `optimize` writes (``run.sqlite`` with every finished
+    evaluation committed as it arrives, episode traces, `load_run` and `write_report`
+    read it), marked ``kind = "points"``: call ``i`` is ``points[i]`` with seed
+    `evaluation_seed`(run seed, i). A resumed run evaluates only what had not finished.
+
+    Args:
+        scenario: the closed loop; with ``resume`` it may be None and must otherwise equal
+            the run's.
+        points: the tuned weights of each call {name: value}; with ``resume`` None means
+            the stored ones, otherwise they must equal them.
+        out: the run directory (must not exist or be empty unless ``resume``).
+        workers: evaluations run in parallel.
+        resume: continue the run in ``out``.
+        dask: a Dask scheduler address, or ``"local"``.
+        pool: a shared `EvaluationPool` (the caller closes it).
+        callback: called with a `Progress` after each finished evaluation.
+
+    Raises:
+        TuneError: bad points (a name that is not tuned, a value out of bounds), a bad run
+            directory, or points that differ from the stored ones on resume.
+    """
+    if workers < 1:
+        raise TuneError(f"workers must be >= 1, got {workers}")
+    run_dir = Path(out)
+    if scenario is not None and points is not None:
+        points = [_check_point(scenario, p, i) for i, p in enumerate(points)]
+        if not points:
+            raise TuneError("evaluate_points needs at least one point")
+    elif not resume:
+        raise TuneError("evaluate_points needs a scenario and points (or resume=True)")
+    store, scenario, run_seed, _ = _open_run(
+        run_dir, scenario, resume=resume, seed=None, initial_points=1
+    )
+    t_run = time.perf_counter()
+    try:
+        meta = store.meta()
+        if resume:
+            if meta.get("kind") != POINTS_RUN:
+                raise TuneError(
+                    f"{run_dir} is a Bayesian-optimization run, not one of fixed points: "
+                    "continue it with `robustwalk tune --resume`"
+                )
+            stored = [dict(p) for p in meta["points"]]
+            if points is not None and [dict(p) for p in points] != stored:
+                raise TuneError(
+                    f"{run_dir} was started with the points {stored}, not {list(points)}"
+                )
+            points = stored
+        else:
+            store.set_meta({"kind": POINTS_RUN, "points": list(points), "calls": len(points)})
+            store.propose(
+                0,
+                [(c, p, evaluation_seed(run_seed, c)) for c, p in enumerate(points)],
+            )
+        done = {r.call for r in store.records() if r.finished}
+        todo = [
+            PendingEvaluation(call=c, weights=dict(p), seed=evaluation_seed(run_seed, c))
+            for c, p in enumerate(points)
+            if c not in done
+        ]
+        best = min((r.cost for r in store.records() if r.finished), default=float("inf"))
+        eval_seconds = 0.0
+        if todo:
+            objective = make_objective(scenario, seed=run_seed, run_dir=run_dir)
+
+            def finished(record: Record, ev: Evaluation) -> None:
+                nonlocal best, eval_seconds
+                eval_seconds += ev.wall_time
+                done.add(record.call)
+                best = min(best, ev.cost)
+                if callback is not None:
+                    callback(
+                        Progress(done=len(done), total=len(points), best_cost=best, last=record)
+                    )
+
+            with _pool_context(pool, workers=workers, dask=dask, executor=None) as p:
+                _log.info("evaluating %d points of %s in %s", len(todo), scenario.name, run_dir)
+                _evaluate(store, p, objective, run_dir, todo, on_record=finished)
+        result = _result(run_dir, store, scenario, run_seed)
+        timings = {
+            "run_s": time.perf_counter() - t_run,
+            "optimizer_s": 0.0,
+            "evaluations_s": eval_seconds,
+        }
+        return dataclasses.replace(result, timings=timings)
+    finally:
+        store.close()
+
+
+def _check_point(scenario: Scenario, point: Mapping[str, float], index: int) -> dict[str, float]:
+    space = scenario.weights
+    if set(point) != set(space.tuned):
+        raise TuneError(
+            f"points[{index}]: names {sorted(point)} are not the tuned weights "
+            f"{list(space.tuned)} of scenario {scenario.name!r}"
+        )
+    out = {}
+    for name in space.tuned:
+        value = point[name]
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise TuneError(f"points[{index}].{name}: expected a number, got {value!r}")
+        lo, hi = space.bounds[name]
+        if not lo <= value <= hi:
+            raise TuneError(f"points[{index}].{name}: {value:g} is outside [{lo:g}, {hi:g}]")
+        out[name] = float(value)
+    return out
 
 
 def pool_break(calls) -> str:

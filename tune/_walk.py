@@ -183,12 +183,14 @@ def episode_arrays(episode: Any, robot_name: str | None = None) -> dict[str, np.
     """The arrays of a `sim.Episode` the objective and the reports use.
 
     Returns:
-        ``t`` (n,) [s], ``com`` (n, 3) [m], ``com_vel`` (n, 3) [m/s], ``q`` (n, nq);
+        ``t`` (n,) [s], ``com`` (n, 3) [m], ``com_vel`` (n, 3) [m/s], ``q`` (n, nq),
+        ``rcof`` (n,) the measured required friction (NaN without contact force);
         rows with a non-finite CoM (a blown-up state) are dropped.
     """
     t = np.asarray(episode.t, dtype=float)
     com = np.asarray(episode.com, dtype=float).reshape(-1, 3)
     com_vel = np.asarray(episode.com_vel, dtype=float).reshape(-1, 3)
     q = np.asarray(episode.q, dtype=float)
+    rcof = np.asarray(getattr(episode, "rcof", np.full(t.shape, np.nan)), dtype=float)
     ok = np.all(np.isfinite(com), axis=1) & np.all(np.isfinite(com_vel), axis=1)
-    return {"t": t[ok], "com": com[ok], "com_vel": com_vel[ok], "q": q[ok]}
+    return {"t": t[ok], "com": com[ok], "com_vel": com_vel[ok], "q": q[ok], "rcof": rcof[ok]}

@@ -19,7 +19,9 @@ import sys
 from collections.abc import Sequence
 
 #: Subcommands, in the order ``--help`` lists them.
-COMMANDS: tuple[str, ...] = ("plan", "walk", "tune", "report", "scenarios", "bench")
+COMMANDS: tuple[str, ...] = (
+    "plan", "walk", "tune", "report", "reproduce", "scenarios", "bench"
+)
 #: Benchmarks ``robustwalk bench NAME`` knows.
 BENCHES: tuple[str, ...] = ("planner", "sim", "ilqg", "mpc", "tune")
 
