@@ -163,8 +163,13 @@ def run_batch(
     (`evaluate_safely`).
     """
     attempts = {it.call: 1 for it in items}
-    futures = {pool.submit(evaluate_safely, objective, it.weights, it.seed): it for it in items}
+    futures: dict[cf.Future, PendingEvaluation] = {}
     died: list[tuple[PendingEvaluation, str]] = []
+    for it in items:
+        try:
+            futures[pool.submit(evaluate_safely, objective, it.weights, it.seed)] = it
+        except Exception as e:  # an item submitted before broke the pool: lost with it
+            died.append((it, _describe(e)))
     for fut in cf.as_completed(futures):
         it = futures[fut]
         try:
