@@ -124,6 +124,38 @@ def test_settle_call_is_where_the_running_minimum_comes_within_one_percent():
     assert settle_call([]) == 0
 
 
+def test_fixed_points_are_an_ordinary_run_that_tune_will_not_resume(tmp_path):
+    spec = tune.ObjectiveSpec(kind="quadratic", minimum={"beta": 150.0, "gamma": 97.0})
+    scenario = tune.PRESETS["s1-nominal"].replace(name="quad-points", objective=spec)
+    points = [{"beta": 0.0, "gamma": 0.0}, {"beta": 150.0, "gamma": 97.0},
+              {"beta": 1000.0, "gamma": 1000.0}]
+    run = tmp_path / "points"
+    result = tune.evaluate_points(scenario, points, out=run, workers=2)
+    assert [r.weights for r in result.history] == points
+    assert [r.call for r in result.history] == [0, 1, 2]
+    assert result.history[0].cost == pytest.approx(0.15**2 + 0.097**2, rel=1e-12)
+    assert result.best_weights == points[1] and result.best_cost == pytest.approx(0, abs=1e-15)
+    seeds = [r.seed for r in result.history]
+    assert seeds == [tune.evaluation_seed(scenario.seed, c) for c in range(3)]
+
+    again = tune.evaluate_points(None, None, out=run, resume=True)
+    assert [(r.weights, r.cost, r.wall_time) for r in again.history] == [
+        (r.weights, r.cost, r.wall_time) for r in result.history
+    ]  # nothing re-run
+    with pytest.raises(tune.TuneError, match="fixed weights"):
+        tune.optimize(None, out=run, resume=True)
+    with pytest.raises(tune.TuneError, match="started with the points"):
+        tune.evaluate_points(scenario, points[:2], out=run, resume=True)
+    assert tune.load_run(run).best_call == 1
+
+    bad = tmp_path / "bad"
+    with pytest.raises(tune.TuneError, match=r"points\[0\]\.beta: -1 is outside \[0, 1000\]"):
+        tune.evaluate_points(scenario, [{"beta": -1.0, "gamma": 0.0}], out=bad)
+    with pytest.raises(tune.TuneError, match="not the tuned weights"):
+        tune.evaluate_points(scenario, [{"beta": 1.0}], out=bad)
+    assert not bad.exists()
+
+
 # ----------------------------------------------------------------- closed loops ---
 def _finished(out: Path) -> dict[tuple[str, int], tuple[float, str]]:
     """(run, call) -> (cost, weights JSON) of every committed evaluation under ``out``."""

@@ -3,8 +3,10 @@
 `optimize` tunes a `Scenario` (a preset such as ``s2-push`` or a TOML file, see
 `load_scenario`) by Bayesian optimization of J(δ) (eq. 2); each run is a directory whose
 SQLite database keeps every finished evaluation, so a killed run resumes with nothing
-lost. `run_walk` composes plan → MPC → episode. `write_report` draws the paper's
-figures and a meshcat HTML replay of a run.
+lost. `evaluate_points` evaluates fixed weights as such a run. `run_walk` composes
+plan → MPC → episode. `write_report` draws the paper's figures and a meshcat HTML replay
+of a run; ``robustwalk reproduce`` (`tune._reproduce`) runs the paper's three scenarios
+and reports them against its published results.
 """
 
 from ._bo import BayesianOptimizer
@@ -21,7 +23,7 @@ from ._objective import (
     make_objective,
     walk_cost,
 )
-from ._optimize import OptimizeResult, Progress, load_run, optimize
+from ._optimize import OptimizeResult, Progress, evaluate_points, load_run, optimize
 from ._presets import PRESETS
 from ._report import report_summary, write_replay_html, write_report
 from ._scenario import (
@@ -64,6 +66,7 @@ __all__ = [
     "WalkObjective",
     "WalkResult",
     "WeightSpace",
+    "evaluate_points",
     "evaluation_seed",
     "load_run",
     "load_scenario",
