@@ -434,6 +434,11 @@ def _trace(log: Mapping[str, np.ndarray], v_des: Callable, plan: Any) -> dict[st
         trace["plan_com"] = np.asarray([np.asarray(sm.com_position)[:3] for sm in samples])
         trace["plan_zmp"] = np.asarray([np.asarray(sm.zmp)[:2] for sm in samples])
         trace["plan_rcof"] = np.asarray([float(sm.rcof) for sm in samples])
+        # The whole plan at its knots, also past a fall (the footstep and RCoF figures).
+        trace["plan_times"] = np.asarray(plan.times, dtype=float)
+        trace["plan_zmp_knots"] = np.asarray(plan.zmp, dtype=float)[:, :2]
+        trace["plan_com_knots"] = np.asarray(plan.com, dtype=float)[:, :2]
+        trace["plan_rcof_knots"] = np.asarray(plan.rcof, dtype=float)
     except Exception as e:  # plan attribute names are the planner's; a report can do without
         _log.debug("no footsteps in trace: %s", e)
     return trace

@@ -843,12 +843,12 @@ def _fig_s1_footsteps(settings: ReproduceSettings, items: list) -> Any:
             left = bool(tr["footstep_side"][k]) if "footstep_side" in tr else True
             ax.add_patch(Rectangle((f[0] - length / 2, f[1] - width / 2), length, width,
                                    fill=False, ec="tab:blue" if left else "tab:purple"))
-        if "plan_zmp" in tr:
-            ax.plot(tr["plan_zmp"][:, 0], tr["plan_zmp"][:, 1], "-", color="tab:red", lw=0.8,
-                    label="planned ZMP")
-        if "plan_com" in tr:
-            ax.plot(tr["plan_com"][:, 0], tr["plan_com"][:, 1], "--", color="k", lw=0.8,
-                    label="planned CoM")
+        zmp = tr.get("plan_zmp_knots", tr.get("plan_zmp"))
+        com = tr.get("plan_com_knots", tr.get("plan_com"))
+        if zmp is not None:
+            ax.plot(zmp[:, 0], zmp[:, 1], "-", color="tab:red", lw=0.8, label="planned ZMP")
+        if com is not None:
+            ax.plot(com[:, 0], com[:, 1], "--", color="k", lw=0.8, label="planned CoM")
         ax.plot(tr["com"][:, 0], tr["com"][:, 1], "-", color="tab:green", lw=1.5,
                 label="real CoM")
         ax.set_aspect("equal", adjustable="datalim")
@@ -870,8 +870,13 @@ def _fig_s1_rcof(settings: ReproduceSettings, items: list) -> Any:
         return None
     fig, axes = plt.subplots(len(slip), 1, figsize=(7.5, 2.5 * len(slip)), squeeze=False)
     for ax, (_, label, tr, scenario) in zip(axes[:, 0], slip, strict=True):
-        if "plan_rcof" in tr:
+        if "plan_rcof_knots" in tr:
+            ax.plot(tr["plan_times"], tr["plan_rcof_knots"], color="tab:blue",
+                    label="planned RCoF")
+        elif "plan_rcof" in tr:
             ax.plot(tr["t"], tr["plan_rcof"], color="tab:blue", label="planned RCoF")
+        if "rcof" in tr and tr["t"].size and tr["t"][-1] < scenario.duration - 1e-6:
+            ax.axvline(tr["t"][-1], color="k", lw=0.8, label="fall")
         if "rcof" in tr:
             ax.plot(tr["t"], tr["rcof"], color="tab:orange", lw=0.8, alpha=0.8,
                     label="measured RCoF")
