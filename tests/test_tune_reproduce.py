@@ -91,11 +91,19 @@ def test_the_sub_runs_follow_the_paper_and_leave_the_presets_alone():
     full = plan_runs(ReproduceSettings())
     bo = {r.path: r for r in full if r.number > 1}
     assert {p: r.calls for p, r in bo.items() if p.startswith("s2/")} == {
-        "s2/nominal": 39, "s2/push": 21, "s2/slip": 75, "s2/push-slip": 25
+        "s2/nominal": 39,
+        "s2/push": 21,
+        "s2/slip": 75,
+        "s2/push-slip": 25,
     }
     assert bo["s3/slip"].calls == 75
     assert bo["s3/push"].scenario.weights.tuned == (
-        "alpha_x", "alpha_y", "beta_x", "beta_y", "gamma_x", "gamma_y"
+        "alpha_x",
+        "alpha_y",
+        "beta_x",
+        "beta_y",
+        "gamma_x",
+        "gamma_y",
     )
     assert bo["s2/push"].scenario.weights.start_point() == {"beta": 1000.0, "gamma": 1000.0}
     pushes = [r for r in full if r.case.startswith("push-t")]
@@ -127,8 +135,11 @@ def test_settle_call_is_where_the_running_minimum_comes_within_one_percent():
 def test_fixed_points_are_an_ordinary_run_that_tune_will_not_resume(tmp_path):
     spec = tune.ObjectiveSpec(kind="quadratic", minimum={"beta": 150.0, "gamma": 97.0})
     scenario = tune.PRESETS["s1-nominal"].replace(name="quad-points", objective=spec)
-    points = [{"beta": 0.0, "gamma": 0.0}, {"beta": 150.0, "gamma": 97.0},
-              {"beta": 1000.0, "gamma": 1000.0}]
+    points = [
+        {"beta": 0.0, "gamma": 0.0},
+        {"beta": 150.0, "gamma": 97.0},
+        {"beta": 1000.0, "gamma": 1000.0},
+    ]
     run = tmp_path / "points"
     result = tune.evaluate_points(scenario, points, out=run, workers=2)
     assert [r.weights for r in result.history] == points
@@ -180,7 +191,10 @@ def _kill_after(args: list[str], out: Path, n: int, log: Path, timeout: float = 
     with log.open("w") as f:
         proc = subprocess.Popen(
             [*ROBUSTWALK, "reproduce", *args, "--out", str(out)],
-            stdout=f, stderr=subprocess.STDOUT, env=ENV, start_new_session=True,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            env=ENV,
+            start_new_session=True,
         )
     t0 = time.monotonic()
     try:
@@ -223,9 +237,22 @@ def test_a_killed_reproduction_resumes_losing_nothing(tmp_path):
 
     # Resuming with other settings is refused, and changes nothing.
     bad = subprocess.run(
-        [*ROBUSTWALK, "reproduce", "--scenarios", "2", "--calls", "3", "--duration", "2.1",
-         "--resume", "--out", str(out)],
-        capture_output=True, text=True, env=ENV,
+        [
+            *ROBUSTWALK,
+            "reproduce",
+            "--scenarios",
+            "2",
+            "--calls",
+            "3",
+            "--duration",
+            "2.1",
+            "--resume",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        env=ENV,
     )
     assert bad.returncode == 2 and "calls 2 (now 3)" in bad.stderr
     assert "Traceback" not in bad.stderr
@@ -233,7 +260,10 @@ def test_a_killed_reproduction_resumes_losing_nothing(tmp_path):
 
     done = subprocess.run(
         [*ROBUSTWALK, "reproduce", *args, "--resume", "--json", "--out", str(out)],
-        capture_output=True, text=True, env=ENV, timeout=900,
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=900,
     )
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)  # one JSON object, nothing else on stdout
@@ -271,7 +301,10 @@ def test_a_quick_reproduction_of_all_three_scenarios_end_to_end(tmp_path):
     before = _kill_after(args, out, 6, tmp_path / "killed.log", timeout=1800)
     done = subprocess.run(
         [*ROBUSTWALK, "reproduce", *args, "--resume", "--json", "--out", str(out)],
-        capture_output=True, text=True, env=ENV, timeout=3600,
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=3600,
     )
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
@@ -282,7 +315,7 @@ def test_a_quick_reproduction_of_all_three_scenarios_end_to_end(tmp_path):
     rows = {(r["case"], r["weights"], r["quantity"]): r for r in summary["scenario1"]}
     # The S1 outcome rows agree exactly when the measured outcome is the paper's (and, for
     # a fall, the disturbance caused it).
-    for (case, weights, quantity), row in rows.items():
+    for (_case, _weights, quantity), row in rows.items():
         if quantity != "outcome":
             continue
         m = row["measured"]

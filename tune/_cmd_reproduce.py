@@ -115,7 +115,10 @@ class _Progress:
 
             if self.bar is None:
                 self.bar = tqdm(
-                    total=p.total, initial=p.done - 1, unit="eval", file=sys.stderr,
+                    total=p.total,
+                    initial=p.done - 1,
+                    unit="eval",
+                    file=sys.stderr,
                     desc="reproduce",
                 )
             self.bar.update(p.done - self.bar.n)
@@ -135,7 +138,7 @@ class _Progress:
 
 
 def _clock(seconds: float) -> str:
-    m, s = divmod(int(round(seconds)), 60)
+    m, s = divmod(round(seconds), 60)
     h, m = divmod(m, 60)
     return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
 
@@ -170,18 +173,25 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(dumps(summary))
         return 0
-    for key, heading in (("scenario1", "Scenario 1"), ("scenario2", "Scenario 2"),
-                         ("scenario3", "Scenario 3")):
+    for key, heading in (
+        ("scenario1", "Scenario 1"),
+        ("scenario2", "Scenario 2"),
+        ("scenario3", "Scenario 3"),
+    ):
         rows = summary[key]
         if not rows:
             continue
         print(heading)
         for r in rows:
             mark = "agrees" if r["agrees"] else "differs"
-            print(f"  {r['case']:9s} {r['weights'][:28]:28s} {r['quantity'][:30]:30s} "
-                  f"{r['value']}  | paper: {r['paper']}  [{mark}]")
+            print(
+                f"  {r['case']:9s} {r['weights'][:28]:28s} {r['quantity'][:30]:30s} "
+                f"{r['value']}  | paper: {r['paper']}  [{mark}]"
+            )
     rows = [r for k in ("scenario1", "scenario2", "scenario3") for r in summary[k]]
-    print(f"{sum(r['agrees'] for r in rows)} of {len(rows)} rows agree with the paper; "
-          f"wall time {_clock(summary['wall_s'])}")
+    print(
+        f"{sum(r['agrees'] for r in rows)} of {len(rows)} rows agree with the paper; "
+        f"wall time {_clock(summary['wall_s'])}"
+    )
     print(f"report: {summary['report']} and {summary['html']}")
     return 0

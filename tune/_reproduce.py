@@ -469,9 +469,11 @@ def reproduce(
                 n_done = _finished(run_dir)
                 base_done = done
 
-                def progress(p: Progress, run: SubRun = run, base: int = base_done) -> None:
+                def progress(
+                    p: Progress, run: SubRun = run, base: int = base_done, before: int = n_done
+                ) -> None:
                     nonlocal done, session_done
-                    done = base + min(p.done, run.calls) - min(n_done, run.calls)
+                    done = base + min(p.done, run.calls) - min(before, run.calls)
                     session_done += 1
                     if p.last.wall_time is not None:
                         walls.append(float(p.last.wall_time))

@@ -111,9 +111,10 @@ def _record(result: OptimizeResult | None, beta: float, gamma: float) -> Record 
     if result is None:
         return None
     for r in result.history:
-        if abs(r.weights.get("beta", -1) - beta) < 1e-9 and abs(
-            r.weights.get("gamma", -1) - gamma
-        ) < 1e-9:
+        if (
+            abs(r.weights.get("beta", -1) - beta) < 1e-9
+            and abs(r.weights.get("gamma", -1) - gamma) < 1e-9
+        ):
             return r
     return None
 
@@ -252,8 +253,13 @@ def _scenario1(
             ),
             paper=f"tracks v_des = {PAPER_VELOCITY:g} m/s well (Fig. 3a)",
             agrees=ok,
-            why="" if ok else ("no walk to measure" if mv is None else "off v_des by more "
-                               f"than {VELOCITY_TOLERANCE:.0%}"),
+            why=""
+            if ok
+            else (
+                "no walk to measure"
+                if mv is None
+                else f"off v_des by more than {VELOCITY_TOLERANCE:.0%}"
+            ),
             measured=f,
             published={"v_des": PAPER_VELOCITY},
             run="s1/nominal",
@@ -312,7 +318,8 @@ def _scenario1(
                 extra = _unable(settings, name, control.get(bg))
                 why = f"{why}; {extra}" if extra else why
             elif fr["fell"]:
-                why = f"fell {fr['fall_time'] - S1_PAPER_PUSH_TIME:.2f} s after the push; {force_note}"
+                late = fr["fall_time"] - S1_PAPER_PUSH_TIME
+                why = f"fell {late:.2f} s after the push; {force_note}"
             else:
                 why = f"survived the push; {force_note}"
         rows.append(
@@ -529,9 +536,17 @@ def _scenario2(
         if b is None:
             for q, p in (("optimal (β, γ)", ""), ("best J", ""), ("calls until settled", "")):
                 rows.append(
-                    _row(case=case, condition=cond, weights="BO of β, γ", quantity=q,
-                         value="not run", paper=p or "-", agrees=False,
-                         why="not run yet: continue with --resume", run=run.path)
+                    _row(
+                        case=case,
+                        condition=cond,
+                        weights="BO of β, γ",
+                        quantity=q,
+                        value="not run",
+                        paper=p or "-",
+                        agrees=False,
+                        why="not run yet: continue with --resume",
+                        run=run.path,
+                    )
                 )
             continue
         bw = b["best_weights"]
@@ -566,13 +581,20 @@ def _scenario2(
                 weights="BO of β, γ (α = 1)",
                 quantity="best J",
                 value=f"{b['best_cost']:.4g}"
-                + (f" (fell at {b['best_fall_time']:.2f} s)" if b["best_fell"]
-                   and b["best_fall_time"] is not None else ""),
+                + (
+                    f" (fell at {b['best_fall_time']:.2f} s)"
+                    if b["best_fell"] and b["best_fall_time"] is not None
+                    else ""
+                ),
                 paper="a walk (no fall penalty; Fig. 7)",
                 agrees=not b["best_fell"],
                 why=fell_note or ("the best evaluation fell" if b["best_fell"] else ""),
-                measured={"best_cost": b["best_cost"], "best_fell": b["best_fell"],
-                          "falls": b["falls"], "calls": b["calls"]},
+                measured={
+                    "best_cost": b["best_cost"],
+                    "best_fell": b["best_fell"],
+                    "falls": b["falls"],
+                    "calls": b["calls"],
+                },
                 published="walk",
                 run=run.path,
             )
@@ -582,7 +604,8 @@ def _scenario2(
         why = ""
         if not settled_ok:
             why = fell_note or (
-                "the best evaluation fell" if b["best_fell"]
+                "the best evaluation fell"
+                if b["best_fell"]
                 else f"settled at call {b['settled_call']}, not before {within}"
             )
         rows.append(
@@ -595,8 +618,11 @@ def _scenario2(
                 paper=f"optimum after {paper['calls']} calls; settled in < {within}",
                 agrees=settled_ok,
                 why=why,
-                measured={"settled_call": b["settled_call"], "best_call": b["best_call"],
-                          "calls": b["calls"]},
+                measured={
+                    "settled_call": b["settled_call"],
+                    "best_call": b["best_call"],
+                    "calls": b["calls"],
+                },
                 published={"calls": paper["calls"], "settled_within": within},
                 run=run.path,
             )
@@ -609,28 +635,37 @@ def _scenario3(
 ) -> list[dict[str, Any]]:
     rows = []
     sp = _speed_note(settings)
-    two_runs = {r.case: r for r in plan_runs(
-        ReproduceSettings(**{**settings.to_dict(), "scenarios": (2,)})
-    )}
+    two_runs = {
+        r.case: r for r in plan_runs(ReproduceSettings(**{**settings.to_dict(), "scenarios": (2,)}))
+    }
     for run in (r for r in runs if r.number == 3):
         case = run.case
         six = _bo_facts(_load(out, run))
         two = _bo_facts(_load(out, two_runs[case]))
         paper = PAPER["scenario3"][case]
         paper_text = (
-            "six weights reach the same J as two" if paper == "equal"
+            "six weights reach the same J as two"
+            if paper == "equal"
             else "six weights reach a lower J than two"
         ) + " (Fig. 8)"
         cond = _case_condition(case) + sp
         if six is None or two is None:
             rows.append(
-                _row(case=case, condition=cond, weights="six per-axis weights",
-                     quantity="best J, six against two weights",
-                     value="not run" if six is None else f"six: {six['best_cost']:.4g}; two: not run",
-                     paper=paper_text, agrees=False,
-                     why="scenario 2 not run: nothing to compare" if six is not None
-                     else "not run yet: continue with --resume",
-                     run=run.path)
+                _row(
+                    case=case,
+                    condition=cond,
+                    weights="six per-axis weights",
+                    quantity="best J, six against two weights",
+                    value=(
+                        "not run" if six is None else f"six: {six['best_cost']:.4g}; two: not run"
+                    ),
+                    paper=paper_text,
+                    agrees=False,
+                    why="scenario 2 not run: nothing to compare"
+                    if six is not None
+                    else "not run yet: continue with --resume",
+                    run=run.path,
+                )
             )
             continue
         j6, j2 = six["best_cost"], two["best_cost"]
@@ -642,8 +677,7 @@ def _scenario3(
         why = ""
         if not agrees:
             why = _all_fell(six, settings, name) or (
-                "the best evaluation fell" if six["best_fell"]
-                else f"J six / two = {j6 / j2:.3f}"
+                "the best evaluation fell" if six["best_fell"] else f"J six / two = {j6 / j2:.3f}"
             )
         w6 = ", ".join(f"{k} = {v:.3g}" for k, v in six["best_weights"].items())
         rows.append(
@@ -657,10 +691,10 @@ def _scenario3(
                 paper=paper_text,
                 agrees=agrees,
                 why=why,
-                measured={"six": {k: six[k] for k in ("best_cost", "best_weights",
-                                                      "best_fell", "calls")},
-                          "two": {k: two[k] for k in ("best_cost", "best_weights",
-                                                      "best_fell", "calls")}},
+                measured={
+                    "six": {k: six[k] for k in ("best_cost", "best_weights", "best_fell", "calls")},
+                    "two": {k: two[k] for k in ("best_cost", "best_weights", "best_fell", "calls")},
+                },
                 published=paper,
                 run=[run.path, two_runs[case].path],
             )
@@ -702,19 +736,26 @@ def _code_version() -> str:
     try:
         commit = subprocess.run(
             ["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
-            capture_output=True, text=True, timeout=10, check=True,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
         ).stdout.strip()
         dirty = subprocess.run(
             ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True, text=True, timeout=10, check=True,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
         ).stdout.strip()
         return f"{__version__} (git {commit}{', modified' if dirty else ''})"
     except (OSError, subprocess.SubprocessError):
         return __version__
 
 
-def _conditions(out: Path, manifest: dict[str, Any], settings: ReproduceSettings,
-                runs: list[SubRun], robot: Any) -> dict[str, Any]:
+def _conditions(
+    out: Path, manifest: dict[str, Any], settings: ReproduceSettings, runs: list[SubRun], robot: Any
+) -> dict[str, Any]:
     wall = sum(float(s.get("wall_s", 0.0)) for s in manifest.get("sessions", []))
     height = _robot_height(robot)
     durations = sorted({r.scenario.duration for r in runs})
@@ -841,16 +882,22 @@ def _fig_s1_footsteps(settings: ReproduceSettings, items: list) -> Any:
         length, width = tr.get("sole_size", np.array([0.17, 0.05]))
         for k, f in enumerate(tr.get("footsteps", np.zeros((0, 3)))):
             left = bool(tr["footstep_side"][k]) if "footstep_side" in tr else True
-            ax.add_patch(Rectangle((f[0] - length / 2, f[1] - width / 2), length, width,
-                                   fill=False, ec="tab:blue" if left else "tab:purple"))
+            ax.add_patch(
+                Rectangle(
+                    (f[0] - length / 2, f[1] - width / 2),
+                    length,
+                    width,
+                    fill=False,
+                    ec="tab:blue" if left else "tab:purple",
+                )
+            )
         zmp = tr.get("plan_zmp_knots", tr.get("plan_zmp"))
         com = tr.get("plan_com_knots", tr.get("plan_com"))
         if zmp is not None:
             ax.plot(zmp[:, 0], zmp[:, 1], "-", color="tab:red", lw=0.8, label="planned ZMP")
         if com is not None:
             ax.plot(com[:, 0], com[:, 1], "--", color="k", lw=0.8, label="planned CoM")
-        ax.plot(tr["com"][:, 0], tr["com"][:, 1], "-", color="tab:green", lw=1.5,
-                label="real CoM")
+        ax.plot(tr["com"][:, 0], tr["com"][:, 1], "-", color="tab:green", lw=1.5, label="real CoM")
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(f"{panel}: {label}", fontsize=9)
         ax.set_ylabel("y [m]")
@@ -871,15 +918,15 @@ def _fig_s1_rcof(settings: ReproduceSettings, items: list) -> Any:
     fig, axes = plt.subplots(len(slip), 1, figsize=(7.5, 2.5 * len(slip)), squeeze=False)
     for ax, (_, label, tr, scenario) in zip(axes[:, 0], slip, strict=True):
         if "plan_rcof_knots" in tr:
-            ax.plot(tr["plan_times"], tr["plan_rcof_knots"], color="tab:blue",
-                    label="planned RCoF")
+            ax.plot(tr["plan_times"], tr["plan_rcof_knots"], color="tab:blue", label="planned RCoF")
         elif "plan_rcof" in tr:
             ax.plot(tr["t"], tr["plan_rcof"], color="tab:blue", label="planned RCoF")
         if "rcof" in tr and tr["t"].size and tr["t"][-1] < scenario.duration - 1e-6:
             ax.axvline(tr["t"][-1], color="k", lw=0.8, label="fall")
         if "rcof" in tr:
-            ax.plot(tr["t"], tr["rcof"], color="tab:orange", lw=0.8, alpha=0.8,
-                    label="measured RCoF")
+            ax.plot(
+                tr["t"], tr["rcof"], color="tab:orange", lw=0.8, alpha=0.8, label="measured RCoF"
+            )
         ax.axhline(scenario.friction, color="tab:red", ls="--", label=f"μ = {scenario.friction:g}")
         ax.axhline(scenario.mu_max, color="0.4", ls=":", label=f"planner μ = {scenario.mu_max:g}")
         ax.set_ylim(0, max(0.6, scenario.mu_max * 1.3))
@@ -917,14 +964,16 @@ def _fig_s2_paths(settings: ReproduceSettings, results: dict[str, OptimizeResult
         ax.set_title(case, fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right", fontsize=7)
-    fig.suptitle(_title(settings, "Scenario 2: BO exploration from β = γ = 1000 (paper Fig. 6)"),
-                 fontsize=10)
+    fig.suptitle(
+        _title(settings, "Scenario 2: BO exploration from β = γ = 1000 (paper Fig. 6)"), fontsize=10
+    )
     fig.tight_layout()
     return fig
 
 
-def _fig_costs(settings: ReproduceSettings, results: dict[tuple[int, str], OptimizeResult],
-               running_min: bool) -> Any:
+def _fig_costs(
+    settings: ReproduceSettings, results: dict[tuple[int, str], OptimizeResult], running_min: bool
+) -> Any:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
@@ -944,15 +993,20 @@ def _fig_costs(settings: ReproduceSettings, results: dict[tuple[int, str], Optim
         ax.set_yscale("log")
     ax.set_xlabel("call")
     ax.set_ylabel("min J so far" if running_min else "J(δ)")
-    what = ("minimum cost against calls (paper Figs. 7b, 8)" if running_min
-            else "cost per call (paper Fig. 7a)")
+    what = (
+        "minimum cost against calls (paper Figs. 7b, 8)"
+        if running_min
+        else "cost per call (paper Fig. 7a)"
+    )
     ax.set_title(_title(settings, f"Scenarios 2 and 3: {what}"), fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=7)
     return fig
 
 
-def _write_figures(out: Path, settings: ReproduceSettings, runs: list[SubRun]) -> list[tuple[str, str]]:
+def _write_figures(
+    out: Path, settings: ReproduceSettings, runs: list[SubRun]
+) -> list[tuple[str, str]]:
     """Draw every figure into ``out/figures``; returns (file, caption) pairs."""
     import matplotlib
 
@@ -974,30 +1028,56 @@ def _write_figures(out: Path, settings: ReproduceSettings, runs: list[SubRun]) -
 
     items = _s1_traces(out, runs)
     if items:
-        save(_fig_s1_velocity(settings, items), "s1_com_velocity.png",
-             "Scenario 1: forward CoM velocity against v_des (push shaded).")
-        save(_fig_s1_footsteps(settings, items), "s1_footsteps.png",
-             "Scenario 1: planned footsteps, planned ZMP and CoM, real CoM.")
-        save(_fig_s1_rcof(settings, items), "s1_rcof.png",
-             "Scenario 1(c): planned and measured RCoF against the floor's μ.")
+        save(
+            _fig_s1_velocity(settings, items),
+            "s1_com_velocity.png",
+            "Scenario 1: forward CoM velocity against v_des (push shaded).",
+        )
+        save(
+            _fig_s1_footsteps(settings, items),
+            "s1_footsteps.png",
+            "Scenario 1: planned footsteps, planned ZMP and CoM, real CoM.",
+        )
+        save(
+            _fig_s1_rcof(settings, items),
+            "s1_rcof.png",
+            "Scenario 1(c): planned and measured RCoF against the floor's μ.",
+        )
     bo = {(r.number, r.case): _load(out, r) for r in runs if r.number > 1}
     bo = {k: v for k, v in bo.items() if v is not None}
     s2 = {case: res for (n, case), res in bo.items() if n == 2}
     if s2:
-        save(_fig_s2_paths(settings, s2), "s2_paths.png",
-             "Scenario 2: the weights BO explored per case (x: the evaluation fell).")
+        save(
+            _fig_s2_paths(settings, s2),
+            "s2_paths.png",
+            "Scenario 2: the weights BO explored per case (x: the evaluation fell).",
+        )
     if bo:
-        save(_fig_costs(settings, bo, running_min=False), "bo_cost.png",
-             "Scenarios 2 and 3: J per call.")
-        save(_fig_costs(settings, bo, running_min=True), "bo_min_cost.png",
-             "Scenarios 2 and 3: the minimum cost against calls, two and six weights.")
+        save(
+            _fig_costs(settings, bo, running_min=False),
+            "bo_cost.png",
+            "Scenarios 2 and 3: J per call.",
+        )
+        save(
+            _fig_costs(settings, bo, running_min=True),
+            "bo_min_cost.png",
+            "Scenarios 2 and 3: the minimum cost against calls, two and six weights.",
+        )
     return written
 
 
 # ------------------------------------------------------------------------ writing ---
 _COLUMNS = ("case", "condition", "weights", "quantity", "value", "paper", "agrees", "why")
-_HEADERS = ("case", "condition", "weights", "quantity", "this project", "paper", "agrees",
-            "why (where known)")
+_HEADERS = (
+    "case",
+    "condition",
+    "weights",
+    "quantity",
+    "this project",
+    "paper",
+    "agrees",
+    "why (where known)",
+)
 
 
 def _md_cell(value: Any) -> str:
@@ -1014,7 +1094,7 @@ def _md_table(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def _fmt_wall(seconds: float) -> str:
-    m, s = divmod(int(round(seconds)), 60)
+    m, s = divmod(round(seconds), 60)
     h, m = divmod(m, 60)
     return f"{h} h {m:02d} min {s:02d} s" if h else f"{m} min {s:02d} s"
 
@@ -1028,17 +1108,25 @@ def _condition_lines(c: dict[str, Any]) -> list[tuple[str, str]]:
     else:
         speed += " (the paper's)"
     return [
-        ("robot", f"{r['name']}: {r['mass']:.1f} kg, {height} tall (standing pose), "
-                  f"{r['dof']} actuated DoF; the paper's: {p['mass']:g} kg, {p['height']:g} m, "
-                  f"{p['dof']} DoF"),
+        (
+            "robot",
+            f"{r['name']}: {r['mass']:.1f} kg, {height} tall (standing pose), "
+            f"{r['dof']} actuated DoF; the paper's: {p['mass']:g} kg, {p['height']:g} m, "
+            f"{p['dof']} DoF",
+        ),
         ("simulator", c["simulator"]),
         ("v_des", speed),
-        ("episodes", ", ".join(f"{d:g} s" for d in c["episode_s"])
-         + ("" if c["episode_s"] == [10.0] else " (shortened: pushes after the end dropped)")),
+        (
+            "episodes",
+            ", ".join(f"{d:g} s" for d in c["episode_s"])
+            + ("" if c["episode_s"] == [10.0] else " (shortened: pushes after the end dropped)"),
+        ),
         ("mode", "quick (few calls: a first look)" if c["quick"] else "full (the paper's budgets)"),
         ("BO calls per case", ", ".join(f"{k} {v}" for k, v in c["calls"].items()) or "-"),
-        ("S1 push times", ", ".join(f"{t:g}" for t in c["push_times"]) + " s"
-         if c["push_times"] else "-"),
+        (
+            "S1 push times",
+            ", ".join(f"{t:g}" for t in c["push_times"]) + " s" if c["push_times"] else "-",
+        ),
         ("seed", str(c["seed"])),
         ("evaluations", f"{c['evaluations']} of {c['evaluations_planned']}"),
         ("code version", c["code_version"]),
@@ -1064,14 +1152,18 @@ def _markdown(tables: dict[str, Any], figures: list[tuple[str, str]], title: str
     for key, heading in _SECTIONS:
         if not tables[key]:
             continue
-        lines += ["", f"## {heading}", ""] + _md_table(tables[key])
+        lines += ["", f"## {heading}", "", *_md_table(tables[key])]
     lines += ["", "## How `agrees` is decided", ""] + [f"- {rule}" for rule in AGREEMENT_RULES]
     if figures:
         lines += ["", "## Figures", ""]
         for path, caption in figures:
             lines += [f"![{caption}]({path})", "", f"*{caption}*", ""]
-    lines += ["", "Every sub-run is a `robustwalk tune` run directory (`run.sqlite`); "
-              "`robustwalk report DIR/s2/push` draws its own figures and replay.", ""]
+    lines += [
+        "",
+        "Every sub-run is a `robustwalk tune` run directory (`run.sqlite`); "
+        "`robustwalk report DIR/s2/push` draws its own figures and replay.",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -1099,8 +1191,10 @@ def _html(tables: dict[str, Any], figures: list[tuple[str, str]], out: Path, tit
         f"<p>{agree} of {len(rows)} compared quantities agree with the paper.</p>",
         "<h2>Conditions</h2><table>",
     ]
-    parts += [f"<tr><th>{e(k)}</th><td>{e(v)}</td></tr>"
-              for k, v in _condition_lines(tables["conditions"])]
+    parts += [
+        f"<tr><th>{e(k)}</th><td>{e(v)}</td></tr>"
+        for k, v in _condition_lines(tables["conditions"])
+    ]
     parts.append("</table>")
     for key, heading in _SECTIONS:
         if not tables[key]:
