@@ -501,15 +501,29 @@ def _bo_facts(result: OptimizeResult | None) -> dict[str, Any] | None:
     }
 
 
-def _all_fell(b: dict[str, Any], settings: ReproduceSettings, name: str) -> str:
+def _all_fell(
+    b: dict[str, Any],
+    settings: ReproduceSettings,
+    name: str,
+    nominal: dict[str, Any] | None = None,
+) -> str:
+    """Why, when every evaluation of a BO run fell; ``nominal`` is the same scenario's
+    undisturbed run (it tells a disturbance that fells every plan from a walk that
+    fails anyway)."""
     if b["falls"] < b["calls"]:
         return ""
     latest = f" (the latest at {b['latest_fall']:.2f} s)" if b["latest_fall"] else ""
+    text = f"all {b['calls']} evaluations fell{latest}: J ranks how long the robot stays up"
+    walks = None if nominal is None else nominal["calls"] - nominal["falls"]
+    if walks:
+        return (
+            f"{text}; undisturbed, {walks} of {nominal['calls']} plans walk (the slow, "
+            f"high-margin ones): the disturbance fells every plan tried at "
+            f"v_des = {settings.velocity:g} m/s"
+        )
     issue = " (issue 14)" if settings.velocity > 0.5 else ""
     return (
-        f"all {b['calls']} evaluations fell{latest}: J ranks how long the robot stays up, "
-        f"not how it tracks; the closed loop does not walk {name} at "
-        f"v_des = {settings.velocity:g} m/s{issue}"
+        f"{text}; the closed loop does not walk {name} at v_des = {settings.velocity:g} m/s{issue}"
     )
 
 
@@ -527,6 +541,8 @@ def _scenario2(
 ) -> list[dict[str, Any]]:
     rows = []
     sp = _speed_note(settings)
+    nominal_run = next((r for r in runs if r.number == 2 and r.case == "nominal"), None)
+    nominal = None if nominal_run is None else _bo_facts(_load(out, nominal_run))
     for run in (r for r in runs if r.number == 2):
         case, paper = run.case, PAPER["scenario2"][run.case]
         b = _bo_facts(_load(out, run))
@@ -550,7 +566,7 @@ def _scenario2(
         bw = b["best_weights"]
         dbeta, dgamma = bw["beta"] - paper["beta"], bw["gamma"] - paper["gamma"]
         close = abs(dbeta) <= WEIGHT_TOLERANCE and abs(dgamma) <= WEIGHT_TOLERANCE
-        fell_note = _all_fell(b, settings, name)
+        fell_note = _all_fell(b, settings, name, nominal)
         why = fell_note
         if not why and b["best_fell"]:
             why = "the best evaluation fell"
@@ -636,6 +652,8 @@ def _scenario3(
     two_runs = {
         r.case: r for r in plan_runs(ReproduceSettings(**{**settings.to_dict(), "scenarios": (2,)}))
     }
+    nominal_run = next((r for r in runs if r.number == 3 and r.case == "nominal"), None)
+    nominal = None if nominal_run is None else _bo_facts(_load(out, nominal_run))
     for run in (r for r in runs if r.number == 3):
         case = run.case
         six = _bo_facts(_load(out, run))
@@ -674,7 +692,7 @@ def _scenario3(
         agrees = rel and not six["best_fell"]
         why = ""
         if not agrees:
-            why = _all_fell(six, settings, name) or (
+            why = _all_fell(six, settings, name, nominal) or (
                 "the best evaluation fell" if six["best_fell"] else f"J six / two = {j6 / j2:.3f}"
             )
         w6 = ", ".join(f"{k} = {v:.3g}" for k, v in six["best_weights"].items())
