@@ -25,6 +25,7 @@ import json
 import logging
 import math
 import os
+import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -452,7 +453,13 @@ def reproduce(
     walls = [w for r in runs for w in _stored_walls(out / r.path)]
     session_done = 0
     results: dict[str, OptimizeResult] = {}
-    session = {"started": time.time(), "wall_s": 0.0, "workers": workers, "dask": dask}
+    session = {
+        "started": time.time(),
+        "wall_s": 0.0,
+        "workers": workers,
+        "dask": dask,
+        "code": code_version(),
+    }
 
     def save_session() -> None:
         session["wall_s"] = time.perf_counter() - t0
@@ -537,6 +544,31 @@ def _bo_run(
         pool=pool,
         callback=progress,
     )
+
+
+def code_version() -> str:
+    """The package version and, in a git checkout, its commit (``, modified`` if dirty)."""
+    from robots import __version__
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        return f"{__version__} (git {commit}{', modified' if dirty else ''})"
+    except (OSError, subprocess.SubprocessError):
+        return __version__
 
 
 def _eta(

@@ -17,7 +17,6 @@ import json
 import logging
 import math
 import os
-import subprocess
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -34,6 +33,7 @@ from ._reproduce import (
     S1_PUSH_FORCE,
     ReproduceSettings,
     SubRun,
+    code_version,
     plan_runs,
     read_manifest,
 )
@@ -745,30 +745,6 @@ def _robot_height(robot: Any) -> float | None:
         return None
 
 
-def _code_version() -> str:
-    from robots import __version__
-
-    root = Path(__file__).resolve().parent.parent
-    try:
-        commit = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-        return f"{__version__} (git {commit}{', modified' if dirty else ''})"
-    except (OSError, subprocess.SubprocessError):
-        return __version__
-
-
 def _conditions(
     out: Path, manifest: dict[str, Any], settings: ReproduceSettings, runs: list[SubRun], robot: Any
 ) -> dict[str, Any]:
@@ -792,7 +768,11 @@ def _conditions(
         "seed": settings.seed,
         "push_times": list(settings.push_times) if 1 in settings.scenarios else [],
         "calls": {f"s{r.number}/{r.case}": r.calls for r in runs if r.number > 1},
-        "code_version": _code_version(),
+        "code_version": "; ".join(
+            dict.fromkeys(str(x.get("code", "not recorded")) for x in manifest.get("sessions", []))
+        )
+        or "not recorded",
+        "report_code_version": code_version(),
         "reproduce_version": manifest.get("version"),
         "sessions": len(manifest.get("sessions", [])),
         "wall_s": wall,
@@ -896,7 +876,7 @@ def _condition_lines(c: dict[str, Any]) -> list[tuple[str, str]]:
         ),
         ("seed", str(c["seed"])),
         ("evaluations", f"{c['evaluations']} of {c['evaluations_planned']}"),
-        ("code version", c["code_version"]),
+        ("code version", f"runs {c['code_version']}; report {c['report_code_version']}"),
         ("wall time", f"{_fmt_wall(c['wall_s'])} over {c['sessions']} session(s)"),
     ]
 
