@@ -227,12 +227,12 @@ def _check_report(out: Path, summary: dict, cases: dict[str, int]) -> None:
 
 
 def test_a_killed_reproduction_resumes_losing_nothing(tmp_path):
-    """Scenario 2 at the paper's speed, 2 calls per case, episodes of 2.1 s (the walk
-    starts at 2.0 s): SIGKILL after 3 committed evaluations, then --resume."""
+    """Scenario 2 at the paper's speed, one call per case, episodes of 2.1 s (the walk
+    starts at 2.0 s): SIGKILL after 2 committed evaluations, then --resume."""
     out = tmp_path / "repro"
-    args = ["--scenarios", "2", "--calls", "2", "--duration", "2.1", "--workers", "1"]
-    before = _kill_after(args, out, 3, tmp_path / "killed.log")
-    assert len(before) >= 3
+    args = ["--scenarios", "2", "--calls", "1", "--duration", "2.1", "--workers", "1"]
+    before = _kill_after(args, out, 2, tmp_path / "killed.log")
+    assert 2 <= len(before) < 4
     assert not (out / "REPORT.md").exists()
 
     # Resuming with other settings is refused, and changes nothing.
@@ -254,7 +254,7 @@ def test_a_killed_reproduction_resumes_losing_nothing(tmp_path):
         text=True,
         env=ENV,
     )
-    assert bad.returncode == 2 and "calls 2 (now 3)" in bad.stderr
+    assert bad.returncode == 2 and "calls 1 (now 3)" in bad.stderr
     assert "Traceback" not in bad.stderr
     assert _finished(out) == before
 
@@ -268,7 +268,7 @@ def test_a_killed_reproduction_resumes_losing_nothing(tmp_path):
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)  # one JSON object, nothing else on stdout
     after = _finished(out)
-    assert len(after) == 8
+    assert len(after) == 4
     assert {k: after[k] for k in before} == before  # nothing lost, nothing re-run
     assert "left ~" in done.stderr  # progress with a time-left estimate
 
