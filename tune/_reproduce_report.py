@@ -496,6 +496,7 @@ def _bo_facts(result: OptimizeResult | None) -> dict[str, Any] | None:
         "falls": len(falls),
         "latest_fall": max(fall_times) if fall_times else None,
         "settled_call": settle_call(result.best_so_far),
+        "t_start_walk": float(result.scenario.make_gait().t_start_walk),
         "best_so_far": result.best_so_far.tolist(),
         "costs": result.costs.tolist(),
     }
@@ -514,12 +515,16 @@ def _all_fell(
         return ""
     latest = f" (the latest at {b['latest_fall']:.2f} s)" if b["latest_fall"] else ""
     text = f"all {b['calls']} evaluations fell{latest}: J ranks how long the robot stays up"
+    if b["latest_fall"] is not None and b["latest_fall"] <= b["t_start_walk"]:
+        text += (
+            ", and every fall came while stepping in place, before the walk at "
+            f"{b['t_start_walk']:g} s"
+        )
     walks = None if nominal is None else nominal["calls"] - nominal["falls"]
     if walks:
         return (
-            f"{text}; undisturbed, {walks} of {nominal['calls']} plans walk (the slow, "
-            f"high-margin ones): the disturbance fells every plan tried at "
-            f"v_des = {settings.velocity:g} m/s"
+            f"{text}; undisturbed, {walks} of {nominal['calls']} plans walk: the "
+            f"disturbance fells every plan tried at v_des = {settings.velocity:g} m/s"
         )
     issue = " (issue 14)" if settings.velocity > 0.5 else ""
     return (
