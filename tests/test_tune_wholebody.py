@@ -320,3 +320,14 @@ def test_the_mpc_of_an_evaluation_gets_the_proposed_whole_body_weights(tmp_path,
     stored = json.loads(row[0])
     assert stored == result.history[1].weights
     assert stored["wbc.com"] == built[1]["weights"].com
+
+
+def test_fixed_points_of_a_joint_space_are_checked_and_stored(tmp_path):
+    s = _quadratic_joint()
+    point = {**s.weights.start_point(), "wbc.com": 3000.0, "mpc.iterations": 2}
+    with pytest.raises(TuneError, match=r"points\[0\]\.mpc\.iterations: expected an integer"):
+        tune.evaluate_points(s, [{**point, "mpc.iterations": 2.5}], out=tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()
+    result = tune.evaluate_points(s, [point], out=tmp_path / "run")
+    assert result.history[0].weights["wbc.com"] == 3000.0
+    assert result.history[0].weights["mpc.iterations"] == 2
