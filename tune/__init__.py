@@ -3,8 +3,10 @@
 `optimize` tunes a `Scenario` (a preset such as ``s2-push`` or a TOML file, see
 `load_scenario`) by Bayesian optimization of J(δ) (eq. 2); each run is a directory whose
 SQLite database keeps every finished evaluation, so a killed run resumes with nothing
-lost. `run_walk` composes plan → MPC → episode. `write_report` draws the paper's
-figures and a meshcat HTML replay of a run. Beyond the paper: disturbances as
+lost. `evaluate_points` evaluates fixed weights as such a run. `run_walk` composes
+plan → MPC → episode. `write_report` draws the paper's figures and a meshcat HTML replay
+of a run; ``robustwalk reproduce`` (`tune._reproduce`) runs the paper's three scenarios
+and reports them against its published results. Beyond the paper: disturbances as
 distributions (`DisturbanceSpec`) with K episodes per evaluation on common random numbers,
 risk aggregates (`Aggregate`: mean, CVaR, worst), safe exploration
 (`SafeBayesianOptimizer`), `evaluate_weights` and `transfer`.
@@ -33,7 +35,7 @@ from ._objective import (
     walk_cost,
 )
 from ._evaluate import WeightsEvaluation, evaluate_weights, transfer
-from ._optimize import OptimizeResult, Progress, load_run, optimize
+from ._optimize import OptimizeResult, Progress, evaluate_points, load_run, optimize
 from ._presets import PRESETS
 from ._risk import Aggregate, cvar, wilson_interval
 from ._report import report_summary, write_replay_html, write_report
@@ -87,6 +89,7 @@ __all__ = [
     "WeightsEvaluation",
     "cvar",
     "episode_seed",
+    "evaluate_points",
     "evaluate_weights",
     "evaluation_seed",
     "load_run",
