@@ -278,7 +278,6 @@ def test_transfer_end_to_end_on_g1(short_run):
     assert [e["disturbance"] for e in rows[1]["episodes"]] == run_draws
 
 
-@pytest.mark.slow
 def test_transfer_to_talos_by_default(short_run):
     _, result = short_run
     out = _cli("transfer", result.run_dir, "--episodes", 1, "--json")
