@@ -1,10 +1,13 @@
 """Scenarios: presets, TOML round trip, and a clear error for every bad file."""
 
+import re
 import subprocess
 import sys
 
 import pytest
 
+import planner
+import robots
 import tune
 from tune import TuneError
 
@@ -186,3 +189,47 @@ def test_cli_scenarios_lists_every_preset_and_prints_toml(tmp_path):
     assert "unknown scenario 'nope'" in bad.stderr and "s2-push" in bad.stderr
     assert "Traceback" not in bad.stderr
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        ("iterations = 0", "controller_settings: MPC iterations must be an integer >= 1"),
+        ("iteratons = 2",
+         "controller_settings.iteratons: unknown key (did you mean 'iterations'?)"),
+        ("weights = { wrnch = 2.0 }", "controller_settings.weights.wrnch: unknown key"),
+    ],
+)
+def test_a_bad_controller_setting_fails_at_load_and_writes_nothing(tmp_path, settings, message):
+    # Before, the objective caught the error in every evaluation and scored it as a fall:
+    # the run exited 0 with "best cost 581.273" on garbage.
+    toml = tmp_path / "bad.toml"
+    toml.write_text(
+        f'name = "bad"\nduration = 1.0\ncalls = 1\n[controller_settings]\n{settings}\n'
+    )
+    with pytest.raises(tune.TuneError, match=re.escape(message)):
+        tune.load_scenario(toml)
+    out = _cli("tune", str(toml), "--out", str(tmp_path / "run"))
+    assert out.returncode == 2, out.stderr
+    assert message in out.stderr and "Traceback" not in out.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_whole_body_weights_table_overrides_the_robot_defaults(tmp_path):
+    import wbc
+    from tune._walk import _controller
+
+    toml = tmp_path / "w.toml"
+    toml.write_text(
+        'name = "w"\nduration = 1.0\ncalls = 1\n[controller_settings]\niterations = 2\n'
+        "[controller_settings.weights]\nwrench = 2.5\n"
+    )
+    scenario = tune.load_scenario(toml)
+    robot = robots.load("g1")
+    plan = planner.plan(robot, planner.Gait(velocity=0.0, duration=1.9, t_start_walk=0.0,
+                                            t_stop_walk=0.0, initial_double_support=1.0),
+                        planner.Weights.uniform(1.0))
+    mpc = _controller(scenario.controller, robot, plan, scenario.controller_settings)
+    assert mpc.settings.iterations == 2
+    assert mpc.weights.wrench == 2.5
+    assert mpc.weights.torque == wbc.default_weights(robot).torque

@@ -180,6 +180,43 @@ def _check_keys(table: Mapping[str, Any], valid: Sequence[str], path: str) -> No
             raise _FieldError(f"{where}{key}", f"unknown key{hint}; valid keys: {', '.join(valid)}")
 
 
+def _check_controller_settings(kind: ControllerKind, settings: Mapping[str, Any]) -> None:
+    """Fail at load, not in every evaluation, on a controller setting the controller
+    would reject: unknown keys (close matches and the valid ones named) and bad values.
+
+    A ``weights`` table is checked as `wbc.WholeBodyWeights` fields (it overrides the
+    robot's default weights).
+    """
+    if not settings:
+        return
+    if kind is ControllerKind.PD:
+        raise _FieldError(
+            "controller_settings", f"{', '.join(sorted(settings))}: the PD controller takes none"
+        )
+    import wbc
+
+    valid = [f.name for f in dataclasses.fields(wbc.MPCSettings)]
+    _check_keys(settings, valid, "controller_settings")
+    plain = {k: v for k, v in settings.items() if k != "weights"}
+    try:
+        wbc.MPCSettings(**plain)
+    except (TypeError, ValueError) as e:  # WBCError is a ValueError
+        raise _FieldError("controller_settings", str(e)) from None
+    weights = settings.get("weights")
+    if isinstance(weights, Mapping):
+        fields = [f.name for f in dataclasses.fields(wbc.WholeBodyWeights)]
+        _check_keys(weights, fields, "controller_settings.weights")
+        try:
+            wbc.WholeBodyWeights(**weights)
+        except (TypeError, ValueError) as e:
+            raise _FieldError("controller_settings.weights", str(e)) from None
+    elif weights is not None and not isinstance(weights, wbc.WholeBodyWeights):
+        raise _FieldError(
+            "controller_settings.weights",
+            f"expected a table of whole-body weights, got {weights!r}",
+        )
+
+
 def _positive(value: float, path: str) -> float:
     if not value > 0:
         raise _FieldError(path, f"must be > 0, got {value:g}")
@@ -633,6 +670,7 @@ class Scenario:
             "controller_settings",
             dict(_table(self.controller_settings, "controller_settings")),
         )
+        _check_controller_settings(self.controller, self.controller_settings)
         object.__setattr__(self, "mu_max", _positive(_number(self.mu_max, "mu_max"), "mu_max"))
         if not isinstance(self.weights, WeightSpace):
             raise _FieldError("weights", f"expected a WeightSpace, got {self.weights!r}")

@@ -86,6 +86,14 @@ def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Mapping[s
         )
     settings_cls = getattr(wbc, "MPCSettings", None)
     if settings_cls is not None:
+        weights = settings.get("weights")
+        if isinstance(weights, Mapping):  # a TOML table: overrides of the robot's defaults
+            import dataclasses
+
+            settings = {
+                **settings,
+                "weights": dataclasses.replace(wbc.default_weights(robot), **weights),
+            }
         try:
             cfg = settings_cls(**settings)
         except TypeError as e:
