@@ -314,6 +314,7 @@ def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
         (["--t-stop", "1", "--t-start", "2"], "--t-stop 1"),
         (["--step-duration", "0.333"], "--step-duration 0.333"),
         (["--double-support", "-0.1"], "--double-support -0.1"),
+        (["--lift-height", "0"], "--lift-height 0"),
     ],
 )
 def test_walk_command_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, bad):
@@ -365,7 +366,8 @@ def test_cadence_options_set_the_gait_and_its_sample_time():
 
     def gait(**cadence):
         args = argparse.Namespace(velocity=0.6, duration=10.0, t_start=None, t_stop=None,
-                                  velocity_ramp=1.0, step_duration=None, double_support=None)
+                                  velocity_ramp=1.0, step_duration=None, double_support=None,
+                                  lift_height=None)
         vars(args).update(cadence)
         return gait_from_args(args)
 
@@ -374,3 +376,4 @@ def test_cadence_options_set_the_gait_and_its_sample_time():
     assert (g.step_duration, g.double_support, g.dt) == (0.35, 0.05, 0.05)
     assert gait(step_duration=0.3).dt == 0.1
     assert gait(step_duration=0.32, double_support=0.08).dt == 0.01
+    assert gait(lift_height=0.03).lift_height == 0.03

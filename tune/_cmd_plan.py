@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 
@@ -47,6 +48,8 @@ def add_cadence_arguments(p: argparse.ArgumentParser) -> None:
                    help="single-support time of a step [s] (default: planner.Gait's, 0.4)")
     p.add_argument("--double-support", type=float, default=None, metavar="S",
                    help="double-support time between steps [s] (default: planner.Gait's, 0.1)")
+    p.add_argument("--lift-height", type=float, default=None, metavar="M",
+                   help="swing-foot apex above the ground [m] (default: planner.Gait's, 0.05)")
 
 
 def _knot(step_duration: float, double_support: float) -> float:
@@ -99,6 +102,11 @@ def gait_from_args(args: argparse.Namespace):
             cadence.get("step_duration", defaults.step_duration),
             cadence.get("double_support", defaults.double_support),
         )
+    lift = getattr(args, "lift_height", None)
+    if lift is not None:
+        if not (math.isfinite(lift) and lift > 0):
+            raise TuneError(f"bad --lift-height {lift:g}: must be > 0 m")
+        cadence["lift_height"] = lift
     return planner.Gait(
         velocity=args.velocity, duration=duration, t_start_walk=t_start, t_stop_walk=t_stop,
         velocity_ramp=getattr(args, "velocity_ramp", 0.0), **cadence,
