@@ -251,11 +251,13 @@ def test_evaluate_end_to_end_on_g1(tmp_path, short_run):
     row = json.loads(out.stdout)
     _check_rates(row, 3)
     assert row["cvar_level"] == 0.5 and row["weights"] == result.best_weights
-    # Episode k is the k-th episode of the run with seed 5: the same draw, the same J.
+    # Episode k is the k-th episode of the run with seed 5: the same seed and draw. (Not
+    # always the same J: a walk is not bit-reproducible across processes, see DESIGN.md
+    # "Reproducibility of walk evaluations", and near a fall the difference can flip it.)
     best = result.best_record().info["episodes"]
     for k in range(2):
+        assert row["episodes"][k]["seed"] == best[k]["seed"] == episode_seed(5, k)
         assert row["episodes"][k]["disturbance"] == best[k]["disturbance"]
-        assert row["episodes"][k]["cost"] == pytest.approx(best[k]["cost"], rel=1e-6)
 
 
 def test_transfer_end_to_end_on_g1(short_run):
