@@ -80,7 +80,7 @@ def test_each_aggregate_on_known_values():
 
 @pytest.mark.parametrize("bad", ["median", "cvar:0", "cvar:1.5", "cvar:x", "cvar:", ""])
 def test_bad_aggregate_names_the_valid_forms(bad):
-    with pytest.raises(TuneError, match="'mean', 'cvar:A'.*'worst'"):
+    with pytest.raises(TuneError, match=r"'mean', 'cvar:A'.*'worst'"):
         Aggregate.parse(bad)
 
 
@@ -242,7 +242,7 @@ def _check_rates(row, n):
 
 
 def test_evaluate_end_to_end_on_g1(tmp_path, short_run):
-    scenario, result = short_run
+    _, result = short_run
     out = _cli(
         "evaluate", "--scenario", _short(tmp_path), "--weights-from", result.run_dir,
         "--episodes", 3, "--seed", 5, "--json",
@@ -334,7 +334,7 @@ def test_safe_optimizer_proposes_below_the_fall_probability():
     pts = [{"beta": float(b), "gamma": float(g)} for b, g in rng.uniform(0, 1000, (24, 2))]
     # Falls wherever beta > 500 (the cost rises there too).
     falls = [[p["beta"] > 500] * 3 for p in pts]
-    costs = [p["beta"] / 100 + (10.0 if f[0] else 0.0) for p, f in zip(pts, falls)]
+    costs = [p["beta"] / 100 + (10.0 if f[0] else 0.0) for p, f in zip(pts, falls, strict=True)]
     plain = BayesianOptimizer(space, initial_points=30, seed=1)
     safe = SafeBayesianOptimizer(space, initial_points=30, seed=1, safe=0.2)
     for opt in (plain, safe):

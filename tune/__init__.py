@@ -22,6 +22,7 @@ from ._disturbance import (
     episode_seed,
 )
 from ._errors import TuneError
+from ._evaluate import WeightsEvaluation, evaluate_weights, transfer
 from ._executors import EvaluationPool, ExecutorKind
 from ._objective import (
     CostParts,
@@ -34,11 +35,10 @@ from ._objective import (
     make_objective,
     walk_cost,
 )
-from ._evaluate import WeightsEvaluation, evaluate_weights, transfer
 from ._optimize import OptimizeResult, Progress, evaluate_points, load_run, optimize
 from ._presets import PRESETS
-from ._risk import Aggregate, cvar, wilson_interval
 from ._report import report_summary, write_replay_html, write_report
+from ._risk import Aggregate, cvar, wilson_interval
 from ._scenario import (
     ControllerKind,
     ObjectiveKind,
