@@ -195,6 +195,10 @@ def test_cli_tune_report_and_its_errors(tmp_path):
     out = _cli("tune", toml, "--calls", 5, "--workers", 1, "--out", run)
     assert out.returncode == 0, out.stderr
     assert "best cost" in out.stdout
+    # Piped (not a terminal): a line per finished evaluation, not a silent bar.
+    progress = [line for line in out.stderr.splitlines() if ": call " in line]
+    assert len(progress) == 5, out.stderr
+    assert "(5/5 done)" in progress[-1] and "best " in progress[-1]
     for name in ("cost.png", "best_so_far.png", "weights.png", "summary.json"):
         assert (run / "report" / name).stat().st_size > 1000 or name == "summary.json"
     rep = _cli("report", run, "--json")

@@ -116,9 +116,22 @@ def run(args: argparse.Namespace) -> int:
     if overrides:
         scenario = scenario.replace(**overrides)
     bar = None
+    lines = not sys.stderr.isatty()  # piped to a log: one line per evaluation
 
     def progress(p) -> None:
         nonlocal bar
+        if lines:
+            last = p.last
+            weights = ", ".join(f"{k} = {v:.4g}" for k, v in last.weights.items())
+            outcome = "fell" if last.fell else "walked"
+            print(
+                f"{scenario.name}: call {last.call + 1} ({p.done}/{p.total} done) "
+                f"cost {last.cost:.4g}, {outcome}, {last.wall_time:.1f} s ({weights}); "
+                f"best {p.best_cost:.4g}",
+                file=sys.stderr,
+                flush=True,
+            )
+            return
         if bar is None:
             bar = tqdm(
                 total=p.total,
