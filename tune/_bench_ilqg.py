@@ -1,4 +1,5 @@
-"""iLQG on the G1 reference problem (shared/bench/crocoddyl_reference.py, built with wbc).
+"""iLQG on the G1 reference problem of `wbc.reference_problem` (40 knots × 10 ms, both soles
+in rigid 6D contact, the CoM 5 cm forward; the problem Crocoddyl's BoxFDDP was measured on).
 
 Figures: iterations to convergence, final cost, median time per iteration, per warm
 one-iteration re-solve (previous solution shifted by one knot, x0 = its second state),
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> dict:
     p.set_x0(xs0[0])
     bounded = bool(np.all(res.us >= res.u_lower) and np.all(res.us <= res.u_upper))
     return {
-        "solver": "wbc.solve (control-limited iLQG, numpy)",
+        "solver": "wbc.solve (control-limited iLQG, NumPy with Numba-compiled kernels)",
         "pinocchio": pin.__version__,
         "knots": p.horizon,
         "iterations": res.iterations,
