@@ -8,17 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ._cmd_tune import _positive_int as positive_int
 from ._errors import TuneError
-
-
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
 def cvar_level(text: str) -> float:
