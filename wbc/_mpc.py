@@ -518,6 +518,7 @@ class MPC:
                     M = data.oMf[self.robot.foot(side).frame_id]
                     anchors[side] = pin.SE3(M.rotation.copy(), M.translation.copy())
         continuing = set(anchors)
+        anchored: dict[tuple, ContactSet] = {}  # one per planned set and anchored sides
         for k, (knot, stage) in enumerate(
             zip([*self._knots, self._terminal], self._stages, strict=True)
         ):
@@ -532,9 +533,12 @@ class MPC:
             cs = self._contact_set(contacts, sample)
             continuing &= contacts
             if continuing:
-                placements = dict(cs.placements)
-                placements.update({side: anchors[side] for side in continuing})
-                cs = ContactSet(placements)
+                planned, key = cs, (id(cs), frozenset(continuing))
+                cs = anchored.get(key)
+                if cs is None:
+                    placements = dict(planned.placements)
+                    placements.update({side: anchors[side] for side in continuing})
+                    cs = anchored[key] = ContactSet(placements)
             stage.set_contacts(cs)
 
     def _sample(self, t: float):
