@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ._cmd_report import format_weights
 from ._cmd_tune import _positive_int as positive_int
 from ._errors import TuneError
 
@@ -186,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result.to_dict(), default=float))
         return 0
-    weights = ", ".join(f"{k} = {v:.4g}" for k, v in point.items())
+    weights = format_weights(point)
     print(
         f"{scenario.name} ({result.backend}, {result.robot}, seed {result.seed}), {weights}:"
     )

@@ -31,8 +31,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def format_weights(weights: dict) -> str:
+    """``"beta = 70, gamma = 30"``: a weight vector as the commands print it."""
+    return ", ".join(f"{k} = {v:.4g}" for k, v in weights.items())
+
+
 def format_summary(summary: dict) -> str:
-    weights = ", ".join(f"{k} = {v:.4g}" for k, v in summary["best_weights"].items())
+    weights = format_weights(summary["best_weights"])
     lines = [
         f"run          {summary['run_dir']} ({summary['scenario']}, seed {summary['seed']})",
         f"evaluations  {summary['evaluations']} ({summary['falls']} fell or failed, "

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from ._cmd_evaluate import add_pool_arguments, format_summary, progress_bar
+from ._cmd_report import format_weights
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{loaded.scenario.name} run {args.run_dir} (seed {loaded.seed}):")
     width = max(len(r.target) for r in rows)
     for r in rows:
-        weights = ", ".join(f"{k} = {v:.4g}" for k, v in r.weights.items())
+        weights = format_weights(r.weights)
         print(f"{r.label:5s} on {r.target:{width}s} ({r.backend}, {r.robot}, seed {r.seed}; "
               f"{weights}): {format_summary(r)}")
     return 0

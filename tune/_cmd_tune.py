@@ -8,6 +8,8 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from ._cmd_report import format_weights
+
 
 def _positive_int(text: str) -> int:
     try:
@@ -122,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         nonlocal bar
         if lines:
             last = p.last
-            weights = ", ".join(f"{k} = {v:.4g}" for k, v in last.weights.items())
+            weights = format_weights(last.weights)
             outcome = "fell" if last.fell else "walked"
             print(
                 f"{scenario.name}: call {last.call + 1} ({p.done}/{p.total} done) "
@@ -162,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
             bar.close()
     if result is None:  # pragma: no cover
         result = load_run(args.out)
-    weights = ", ".join(f"{k} = {v:.4g}" for k, v in result.best_weights.items())
+    weights = format_weights(result.best_weights)
     # Calls are counted from 1 here and in the figures (run.sqlite's `call` is from 0).
     print(
         f"best cost {result.best_cost:.6g} at call {result.best_call + 1} of "
