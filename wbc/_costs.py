@@ -916,7 +916,8 @@ class _Plan:
             if isinstance(t.activation, AugmentedLagrangian) and rows is not None:
                 kind = _kernels.BARRIER
                 arr = cd.r_dense if cd.rows[i] is not None else cd.r_ident
-                self.shifts.append((i, rows, arr, t.activation, t.weight))
+                buffer = np.zeros(rows.stop - rows.start)  # the unshifted residual
+                self.shifts.append((i, rows, arr, t.activation, t.weight, buffer))
             if kind is None or rows is None:
                 self.activation_calls.append((i, t, t.residual, cd.r[i], cd.J[i]))
                 continue
@@ -935,22 +936,20 @@ class _Plan:
         )
 
 
-def _shift(shifts) -> list:
-    """Shift the augmented Lagrangians' residuals by their multipliers, for the kernel;
-    return the unshifted values."""
-    saved = []
-    for _, rows, arr, act, _ in shifts:
-        saved.append(arr[rows].copy())
+def _shift(shifts) -> None:
+    """Shift the augmented Lagrangians' residuals by their multipliers, for the kernel,
+    keeping the unshifted values in each term's buffer."""
+    for _, rows, arr, act, _, buffer in shifts:
+        buffer[:] = arr[rows]
         arr[rows] += act.shift
-    return saved
 
 
-def _unshift(shifts, saved, values) -> float:
+def _unshift(shifts, values) -> float:
     """Restore the residuals `_shift` moved; correct the terms' values by the augmented
     Lagrangians' constant -0.5 w μ·μ; return the total correction."""
     correction = 0.0
-    for (i, rows, arr, act, weight), r in zip(shifts, saved, strict=True):
-        arr[rows] = r
+    for i, rows, arr, act, weight, buffer in shifts:
+        arr[rows] = buffer
         c = 0.5 * weight * float(act.shift @ act.shift)
         values[i] -= c
         correction += c
@@ -1022,12 +1021,12 @@ class CostModel:
             batch.evaluate(kin, rd, cd.J_dense, False)
         for res, r, _ in plan.residual_calls:
             res.calc(kin, x, u, r)
-        saved = _shift(plan.shifts)
+        _shift(plan.shifts)
         total = _kernels.accumulate(
             rd, cd.J_dense, cd.r_ident, *plan.kernel_layout, 1.0, False, values, _NO_Z,
             _NO_ZZ, cd.g, cd.H,
         )
-        total -= _unshift(plan.shifts, saved, values)
+        total -= _unshift(plan.shifts, values)
         for i, t, _, r, _ in plan.activation_calls:
             values[i] = t.weight * t.activation.value(r)
             total += values[i]
@@ -1046,11 +1045,11 @@ class CostModel:
         for res, r, J in plan.residual_calls:
             res.calc(kin, x, u, r)
             res.jacobian(kin, x, u, J)
-        saved = _shift(plan.shifts)
+        _shift(plan.shifts)
         total = _kernels.accumulate(
             rd, Jd, cd.r_ident, *plan.kernel_layout, scale, True, values, Lz, Lzz, cd.g, cd.H
         )
-        total -= _unshift(plan.shifts, saved, values)
+        total -= _unshift(plan.shifts, values)
         for i, t, res, r, J in plan.activation_calls:
             v, g, h, c = t.activation.local(r)
             sp = cd.spans[i]
