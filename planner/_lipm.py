@@ -19,8 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Standard gravity. [m/s²]
-GRAVITY = 9.81
+from robots import GRAVITY  # noqa: F401  (re-exported as planner.GRAVITY)
 
 
 def transition(omega: float, tau: float) -> tuple[np.ndarray, np.ndarray]:

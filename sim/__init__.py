@@ -5,7 +5,7 @@ with a `Controller` under scheduled `Push` es and a ground friction, and returns
 `Episode` log. `PDController` is the baseline that holds the standing pose.
 """
 
-from ._backend import MASSLESS_LINK_MASS, Backend, make_backend
+from ._backend import Backend
 from ._episode import (
     BLOW_UP_SPEED,
     FALL_DROP_FRACTION,
@@ -18,8 +18,10 @@ from ._episode import (
     run_episode,
 )
 from ._errors import SimError
+from ._make import make_backend
 from ._pd import DEFAULT_GAIN_PATTERNS, PDController, PDGains
 from ._types import BackendKind, FootContact, Push
+from ._urdf import MASSLESS_LINK_MASS
 
 __all__ = [
     "BLOW_UP_SPEED",

@@ -15,9 +15,6 @@ from robots import Robot, Side
 from ._errors import SimError
 from ._types import BackendKind, FootContact, Push
 
-#: Mass given to URDF links that have no ``<inertial>`` (Pinocchio counts them as 0). [kg]
-MASSLESS_LINK_MASS = 1e-5  # [kg]
-
 
 class Backend(abc.ABC):
     """A contact simulator of one `robots.Robot` on a flat ground (z = 0).
@@ -208,29 +205,3 @@ class Backend(abc.ABC):
         if not np.all(np.isfinite(x)):
             raise SimError(f"{name} has non-finite entries")
         return x
-
-
-def make_backend(
-    name: BackendKind | str, robot: Robot, *, dt: float = 1e-3, gui: bool = False
-) -> Backend:
-    """Create a simulator of ``robot``.
-
-    Args:
-        name: ``"pybullet"`` or ``"mujoco"`` (or a `BackendKind`).
-        robot: the robot to load (its URDF).
-        dt: simulator time step. [s]
-        gui: open the simulator's viewer (PyBullet GUI; MuJoCo passive viewer).
-
-    Raises:
-        SimError: unknown backend name (the message lists the valid ones), bad dt.
-    """
-    kind = BackendKind.parse(name)
-    if not isinstance(robot, Robot):
-        raise SimError(f"make_backend needs a robots.Robot, got {type(robot).__name__}")
-    if kind is BackendKind.PYBULLET:
-        from ._pybullet import PyBulletBackend
-
-        return PyBulletBackend(robot, dt=dt, gui=gui)
-    from ._mujoco import MuJoCoBackend
-
-    return MuJoCoBackend(robot, dt=dt, gui=gui)

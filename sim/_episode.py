@@ -15,11 +15,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import pinocchio as pin
 
-from robots import Side
+from robots import GRAVITY, Side
 
 from ._backend import Backend
 from ._errors import SimError
-from ._pybullet import GRAVITY
 from ._types import Push
 
 _log = logging.getLogger(__name__)
@@ -92,6 +91,8 @@ class Episode:
         fell, fall_time, fall_reason: the fall, if any (time in s, NaN if none).
         backend, robot, dt, friction, seed, pushes, duration_requested, fall_height,
         wall_s, steps: the episode's settings and cost (steps = simulator steps taken).
+        sim_wall_s: the part of ``wall_s`` spent inside ``Backend.step`` (the simulator
+            alone, pushes included); NaN in logs written before it was recorded. [s]
     """
 
     t: np.ndarray
@@ -122,11 +123,22 @@ class Episode:
     fall_height: float  # [m]
     wall_s: float  # [s]
     steps: int
+    sim_wall_s: float = math.nan  # [s]
 
     @property
     def duration(self) -> float:
         """Simulated time. [s]"""
         return self.steps * self.dt
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall second (> 1: faster than real time); NaN if none ran."""
+        return self.duration / self.wall_s if self.wall_s > 0 and self.steps else math.nan
+
+    @property
+    def wall_per_sim_s(self) -> float:
+        """Wall seconds per simulated second, the inverse of `realtime_factor`. [s/s]"""
+        return self.wall_s / self.duration if self.steps else math.nan
 
     def summary(self) -> dict:
         """The episode in a few JSON-able numbers."""
@@ -150,6 +162,11 @@ class Episode:
             "max_rcof": float(rcof.max()) if rcof.size else None,
             "max_foot_slip": float(self.foot_slip[-1].max()) if len(self.t) else 0.0,
             "wall_s": float(self.wall_s),
+            "sim_wall_s": float(self.sim_wall_s) if math.isfinite(self.sim_wall_s) else None,
+            "realtime_factor": float(sim / self.wall_s) if sim > 0 and self.wall_s > 0 else None,
+            "wall_per_sim_s": float(self.wall_s / sim) if sim > 0 else None,
+            # Deprecated: the same as wall_per_sim_s (the inverse of a real-time factor),
+            # kept for readers of older summaries.
             "rtf": float(self.wall_s / sim) if sim > 0 else None,
         }
 
@@ -184,6 +201,7 @@ class Episode:
                               duration=p["duration"], link=p["link"]) for p in meta["pushes"]),
             duration_requested=meta["duration_requested"], fall_height=meta["fall_height"],
             wall_s=meta["wall_s"], steps=meta["steps"],
+            sim_wall_s=math.nan if meta.get("sim_wall_s") is None else meta["sim_wall_s"],
         )
 
 
@@ -278,7 +296,9 @@ def run_episode(
     fell, fall_time, reason = False, math.nan, FallReason.NONE
     i_log = 0
     progress_every = max(1, n_steps // 100)
-    wall0 = _time.perf_counter()
+    clock = _time.perf_counter
+    sim_wall = 0.0
+    wall0 = clock()
     k = 0
     # Once per simulator step: scalar arithmetic for the two feet (NumPy's per-call
     # overhead on 2-vectors would cost more than the simulator's own step).
@@ -351,12 +371,14 @@ def run_episode(
             i_log += 1
         if last:
             break
+        t_step = clock()
         backend.step(tau)
+        sim_wall += clock() - t_step
         k += 1
         q, v = backend.state()
         if progress is not None and k % progress_every == 0:
             progress(k * dt, duration)
-    wall = _time.perf_counter() - wall0
+    wall = clock() - wall0
     if fell:
         _log.info("%s: fell at %.3f s (%s)", backend.kind.value, fall_time, reason.value)
     return Episode(
@@ -364,4 +386,5 @@ def run_episode(
         fell=fell, fall_time=fall_time, fall_reason=reason, backend=backend.kind.value,
         robot=robot.name, dt=dt, friction=float(friction), seed=int(seed), pushes=pushes,
         duration_requested=float(duration), fall_height=fall_height, wall_s=wall, steps=k,
+        sim_wall_s=sim_wall,
     )

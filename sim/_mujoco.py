@@ -7,13 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from robots import Robot, Side
+from robots import GRAVITY, Robot, Side
 
-from ._backend import MASSLESS_LINK_MASS, Backend
+from ._backend import Backend
 from ._errors import SimError
-from ._pybullet import GRAVITY
 from ._types import BackendKind, FootContact
-from ._urdf import links_without_inertial
+from ._urdf import MASSLESS_LINK_MASS, links_without_inertial
 
 _log = logging.getLogger(__name__)
 

@@ -10,18 +10,17 @@ import sys
 
 import numpy as np
 
-from robots import Robot, Side
+from robots import GRAVITY, Robot, Side
 
-from ._backend import MASSLESS_LINK_MASS, Backend
+from ._backend import Backend
 from ._errors import SimError
 from ._types import BackendKind, FootContact
-from ._urdf import links_without_inertial
+from ._urdf import MASSLESS_LINK_MASS, links_without_inertial
 
 _log = logging.getLogger(__name__)
 
 _NO_POINTS = FootContact.from_points(np.empty((0, 3)), np.empty((0, 3)))
 
-GRAVITY = 9.81  # [m/s^2]
 
 
 def _quat_to_rot(qx: float, qy: float, qz: float, qw: float) -> np.ndarray:

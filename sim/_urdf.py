@@ -6,6 +6,9 @@ import functools
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+#: Mass given to URDF links that have no ``<inertial>`` (Pinocchio counts them as 0). [kg]
+MASSLESS_LINK_MASS = 1e-5
+
 
 @functools.cache
 def links_without_inertial(urdf_path: Path) -> frozenset[str]:

@@ -263,11 +263,16 @@ def test_episode_log_save_load_and_summary(backend, g1, tmp_path):
     s = ep.summary()
     json.dumps(s)
     assert s["seed"] == 7 and s["friction"] == 0.5 and s["backend"] == backend.kind.value
-    assert s["rtf"] == pytest.approx(s["wall_s"] / 0.2)
+    assert s["wall_per_sim_s"] == pytest.approx(s["wall_s"] / 0.2)
+    assert s["realtime_factor"] == pytest.approx(0.2 / s["wall_s"])
+    assert s["rtf"] == s["wall_per_sim_s"]  # deprecated name
+    # The simulator's own share of the wall time, measured by the runner.
+    assert 0 < s["sim_wall_s"] == ep.sim_wall_s < ep.wall_s
     path = ep.save(tmp_path / "ep.npz")
     back = sim.Episode.load(path)
     np.testing.assert_array_equal(back.q, ep.q)
     np.testing.assert_array_equal(back.foot_contact, ep.foot_contact)
+    assert back.sim_wall_s == ep.sim_wall_s
     assert back.summary() == s
     with pytest.raises(SimError, match="not found"):
         sim.Episode.load(tmp_path / "missing.npz")
