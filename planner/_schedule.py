@@ -55,9 +55,6 @@ class Schedule:
     def footholds(self) -> int:
         return self.steps + 2
 
-    def stance_of_step(self, j: int) -> int:
-        return j
-
     def contact_knots(self, n: int) -> list[tuple[int, int]]:
         """Contact interval (first knot, last knot) of each foothold; n = last knot."""
         out = []

@@ -189,9 +189,10 @@ def save_figures(
         ("rcof", plot_rcof, (8, 3.8)),
     ):
         fig, ax = plt.subplots(figsize=size)
-        fn(plan, ax, **measured.get(name, {}))
         if fall_time is not None and name != "footsteps":
-            ax.axvline(fall_time, color="black", linewidth=0.8, label="fall")
+            # Drawn first, so that the plot's own legend names it.
+            ax.axvline(fall_time, color="black", linewidth=0.8, label=f"fall ({fall_time:.2f} s)")
+        fn(plan, ax, **measured.get(name, {}))
         fig.tight_layout()
         path = directory / f"{name}.png"
         fig.savefig(path, dpi=dpi)

@@ -205,12 +205,29 @@ def test_plan_command_unknown_robot_exits_2(tmp_path, capsys):
 
 
 def test_sampling_uses_no_solver(g1, monkeypatch):
-    plan = planner.plan(g1, Gait(duration=3.0, t_start_walk=1.0, t_stop_walk=2.0))
-    import planner._qp as qp_module
+    import proxsuite
 
-    monkeypatch.setattr(qp_module, "solve_proxqp", None)
-    samples = [plan.sample(t) for t in np.linspace(0, 3, 50)]
-    assert len(samples) == 50
+    gait = Gait(duration=3.0, t_start_walk=1.0, t_stop_walk=2.0)
+    plan = planner.plan(g1, gait)
+    times = np.linspace(0, 3, 50)
+    before = [plan.sample(t) for t in times]
+    calls = []
+
+    class NoSolver:  # every QP of the planner (offline and receding) is built by this class
+        def __init__(self, *args, **kwargs):
+            calls.append(args)
+            raise AssertionError("a QP solver was constructed")
+
+    monkeypatch.setattr(proxsuite.proxqp.dense, "QP", NoSolver)
+    with pytest.raises(AssertionError, match="QP solver"):  # the patch is live: planning fails
+        planner.plan(g1, gait)
+    calls.clear()
+    after = [plan.sample(t) for t in times]
+    assert calls == []
+    for a, b in zip(before, after, strict=True):
+        np.testing.assert_array_equal(a.com_position, b.com_position)
+        np.testing.assert_array_equal(a.zmp, b.zmp)
+        assert a.contacts == b.contacts and a.rcof == b.rcof
 
 
 def test_bench_planner_reports_both_solvers_agreeing(capsys):
