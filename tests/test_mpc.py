@@ -282,8 +282,12 @@ def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
     ])
     assert code == 0
     result = json.loads(capsys.readouterr().out)
-    for key in ("fell", "fall_time", "tracking", "final_com_height", "wall_s", "rtf", "cost"):
+    for key in ("fell", "fall_time", "tracking", "final_com_height", "wall_s", "cost",
+                "realtime_factor", "wall_per_sim_s", "sim_wall_s"):
         assert key in result
+    assert result["realtime_factor"] == pytest.approx(1.5 / result["wall_s"])
+    assert result["wall_per_sim_s"] == pytest.approx(result["wall_s"] / 1.5)
+    assert 0 < result["sim_s"] == result["sim_wall_s"] < result["wall_s"]
     assert result["fell"] is False and result["fall_time"] is None
     assert result["mpc"]["iterations_per_solve"] == 2
     assert result["mpc"]["iterations"] > 1.5 * result["mpc"]["solves"]
@@ -335,10 +339,18 @@ def test_bench_mpc_json_splits_the_time_and_has_a_reference(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["fell"] is False and out["repeat"] == 1
     assert out["solver_s"] > out["linearization_s"] > 0 and out["sim_s"] > 0
-    assert out["rtf"] == pytest.approx(out["wall_s"] / out["simulated_s"])
+    assert out["wall_per_sim_s"] == pytest.approx(out["wall_s"] / out["simulated_s"])
+    assert out["realtime_factor"] == pytest.approx(out["simulated_s"] / out["wall_s"])
+    assert out["sim_s"] < out["wall_s"] - out["solver_s"]
     # The PD loop on the same simulator is cheaper than the MPC loop on it.
-    assert 0 < out["reference_rtf"] < out["rtf"]
-    assert out["rtf_over_reference"] == pytest.approx(out["rtf"] / out["reference_rtf"])
+    assert 0 < out["reference_wall_per_sim_s"] < out["wall_per_sim_s"]
+    assert out["wall_over_reference"] == pytest.approx(
+        out["wall_per_sim_s"] / out["reference_wall_per_sim_s"]
+    )
+    # The deprecated names repeat the wall-per-simulated-second figures.
+    assert (out["rtf"], out["reference_rtf"]) == (
+        out["wall_per_sim_s"], out["reference_wall_per_sim_s"]
+    )
 
 
 @pytest.mark.parametrize("args", [["--repeat", "0"], ["--iterations", "0"], ["--duration", "0"]])
@@ -362,7 +374,7 @@ def test_posture_weights_are_a_setting_checked_against_the_model(g1):
 def test_cadence_options_set_the_gait_and_its_sample_time():
     import argparse
 
-    from tune._cmd_plan import gait_from_args
+    from tune.cli._args import gait_from_args
 
     def gait(**cadence):
         args = argparse.Namespace(velocity=0.6, duration=10.0, t_start=None, t_stop=None,

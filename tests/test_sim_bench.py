@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from tune import cli
 
 
@@ -10,8 +12,14 @@ def test_bench_sim_json_has_both_backends(capfd):
     out = capfd.readouterr().out.strip().splitlines()
     assert len(out) == 1  # PyBullet's C-level prints must not corrupt the JSON
     result = json.loads(out[0])
-    for key in ("pybullet_rtf", "mujoco_rtf", "pybullet_step_us", "mujoco_step_us"):
+    for key in ("pybullet_wall_per_sim_s", "mujoco_wall_per_sim_s", "pybullet_realtime_factor",
+                "mujoco_realtime_factor", "pybullet_step_us", "mujoco_step_us"):
         assert result[key] > 0
+    for name in ("pybullet", "mujoco"):
+        assert result[f"{name}_realtime_factor"] == pytest.approx(
+            1 / result[f"{name}_wall_per_sim_s"]
+        )
+        assert result[f"{name}_dt"] > 0
     assert result["pybullet_fell"] is False and result["mujoco_fell"] is False
 
 

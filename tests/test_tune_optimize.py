@@ -236,3 +236,19 @@ def test_library_errors():
         tune.optimize(_quadratic(), workers=0)
     with pytest.raises(TuneError, match="needs a scenario"):
         tune.optimize(None)
+
+
+def test_optimize_without_out_leaves_nothing_and_returns_planner_weights(tmp_path, monkeypatch):
+    import tempfile
+
+    import planner
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    result = tune.optimize(_quadratic(), calls=3, initial_points=2)
+    assert list(tmp_path.iterdir()) == []  # the temporary run directory is gone
+    assert result.run_dir is None and len(result.history) == 3
+    weights = result.best_planner_weights
+    assert isinstance(weights, planner.Weights)
+    assert weights.beta == (result.best_weights["beta"],) * 2 and weights.alpha == (1.0, 1.0)
+    with pytest.raises(TuneError, match="resume needs the run directory"):
+        tune.optimize(_quadratic(), resume=True)

@@ -1,13 +1,17 @@
 """Scenarios: presets, TOML round trip, and a clear error for every bad file."""
 
+import dataclasses
 import re
 import subprocess
 import sys
+import tomllib
+from pathlib import Path
 
 import pytest
 
 import planner
 import robots
+import sim
 import tune
 from tune import TuneError
 
@@ -235,3 +239,42 @@ def test_a_whole_body_weights_table_overrides_the_robot_defaults(tmp_path):
     assert mpc.settings.iterations == 2
     assert mpc.weights.wrench == 2.5
     assert mpc.weights.torque == wbc.default_weights(robot).torque
+
+
+def test_the_documented_example_loads_with_every_key(tmp_path):
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "scenario.md").read_text()
+    block = doc.split("<!-- scenario-example -->", 1)[1]
+    text = re.search(r"```toml\n(.*?)```", block, flags=re.S).group(1)
+    path = tmp_path / "example.toml"
+    path.write_text(text)
+    s = tune.load_scenario(path)
+    data = tomllib.loads(text)
+    # Every key of the file reached the scenario (none is silently a default).
+    assert set(data) - {"lambda"} <= {f.name for f in dataclasses.fields(s)} | {"lambda"}
+    assert (s.name, s.robot, s.duration, s.friction, s.backend) == (
+        "my-push", "g1", 4.0, 0.8, sim.BackendKind.PYBULLET
+    )
+    assert (s.lambda_, s.fall_threshold, s.episodes, s.safe, s.objective.aggregate) == (
+        1000.0, 0.1, 2, 0.3, "cvar:0.5"
+    )
+    assert s.pushes == (sim.Push(force=(0.0, 20.0, 0.0), start=2.0, duration=0.2,
+                                 link="torso_link"),)
+    gait = s.make_gait()
+    assert (gait.velocity, gait.t_start_walk, gait.first_swing.value) == (0.4, 1.0, "right")
+    assert s.controller_settings["weights"] == {"joint_limits": 0.0}
+    assert s.random.pushes.force == (10.0, 30.0) and s.random.sensor_noise.v == 0.01
+    assert s.weights.tuned == ("beta", "gamma") and s.weights.fixed == {"alpha": 1.0}
+    # And the table of keys names every top-level key a scenario file takes.
+    table = doc.split("## The keys", 1)[1]
+    for key in data:
+        assert f"`{key}`" in table or f"`[{key}]`" in table or f"`[[{key}]]`" in table, key
+
+
+def test_plan_and_walk_default_to_the_same_speed():
+    import tune.cli
+
+    parser = tune.cli.build_parser()
+    plan = parser.parse_args(["plan", "--out", "x"])
+    walk = parser.parse_args(["walk"])
+    bench = parser.parse_args(["bench", "mpc"])
+    assert plan.velocity == walk.velocity == bench.velocity == 0.5

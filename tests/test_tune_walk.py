@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import tune
+import tune.cli
 from tune import EvalStatus
 
 SHORT = """
@@ -72,12 +73,54 @@ def test_walk_objective_scores_episodes_and_failures(tmp_path, monkeypatch):
     assert slow.status is EvalStatus.TIMEOUT and slow.cost == obj.fall_cost
 
 
-def test_a_build_without_the_mpc_says_so_before_writing(tmp_path, monkeypatch):
-    monkeypatch.setattr(tune._optimize, "mpc_available", lambda: False)
-    s = tune.load_scenario(_short(tmp_path, controller="mpc"))
-    with pytest.raises(tune.TuneError, match=r"wbc\.MPC is not available"):
-        tune.optimize(s, out=tmp_path / "run")
-    assert not (tmp_path / "run").exists()
+def test_an_unknown_robot_fails_before_writing_and_a_rerun_starts(tmp_path, capsys):
+    # A failed start used to leave DIR/run.sqlite: the rerun after fixing the file then
+    # said "exists and is not empty; pass --resume".
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT.format(controller="pd").replace('duration = 1.5\n',
+                                                          'duration = 1.5\nrobot = "h1"\n', 1))
+    run = tmp_path / "run"
+    with pytest.raises(tune.TuneError, match=r"robot: unknown robot 'h1'; known robots: g1"):
+        tune.optimize(tune.load_scenario(path), out=run)
+    assert not run.exists()
+    assert tune.cli.main(["tune", str(path), "--out", str(run), "--no-report"]) == 2
+    err = capsys.readouterr().err
+    assert "'h1'" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not run.exists()
+    # Fixed, the same command starts the run in the same directory.
+    path.write_text(SHORT.format(controller="pd"))
+    s = tune.load_scenario(path).replace(calls=1)
+    assert len(tune.optimize(s, out=run).history) == 1
+
+
+@pytest.mark.parametrize(
+    "error",
+    [
+        OSError("Timed out trying to connect to tcp://1.2.3.4:1 after 30 s"),
+        # What `--dask 1.2.3.4:1` met on a network whose proxy answers: a raw traceback.
+        MemoryError("Unable to allocate 3.07 EiB for an array with shape (3543824036068086856,)"),
+    ],
+)
+def test_an_unreachable_dask_scheduler_fails_before_writing(tmp_path, capsys, monkeypatch, error):
+    import distributed
+
+    def refused(address, **kwargs):
+        raise error
+
+    monkeypatch.setattr(distributed, "Client", refused)
+    run = tmp_path / "run"
+    args = ["tune", str(_short(tmp_path)), "--out", str(run), "--dask", "1.2.3.4:1"]
+    assert tune.cli.main(args) == 2
+    err = capsys.readouterr().err
+    assert "cannot connect to the Dask scheduler '1.2.3.4:1'" in err and "Traceback" not in err
+    assert not run.exists()
+
+
+def summary_footsteps(run):
+    """The planned footsteps of the run's best episode trace."""
+    best = json.loads((run / "report" / "summary.json").read_text())["best_call"]
+    with np.load(run / "episodes" / f"{best:04d}.npz") as z:
+        return z["footsteps"]
 
 
 def _render(html, png, tmp_path):
@@ -143,6 +186,18 @@ def test_short_real_scenario_runs_end_to_end_and_writes_its_report(tmp_path):
     text = html.read_text()
     assert "<html" in text[:2000].lower() and "animation" in text
     assert "http://" not in text.split("<script", 1)[0]  # self-contained: no fetched assets
+    # The scene holds the planned footsteps and the CoM path, and sets its camera.
+    import base64
+    import re
+
+    commands = [
+        base64.b64decode(b)
+        for b in re.findall(r'"data:application/octet-binary;base64,([^"]+)"', text)
+    ]
+    steps = len(summary_footsteps(run))
+    assert sum(b"/plan/footsteps/" in c for c in commands) == 2 * steps > 0  # object, pose
+    assert any(b"/plan/com" in c for c in commands)
+    assert any(b"/Cameras/default/rotated/<object>" in c for c in commands)
     png = tmp_path / "replay.png"
     _render(html, png, tmp_path)
     img = np.asarray(Image.open(png).convert("RGB")).astype(int)
@@ -158,8 +213,6 @@ def test_short_real_scenario_runs_end_to_end_and_writes_its_report(tmp_path):
 
 @pytest.mark.slow
 def test_mpc_push_scenario_end_to_end(tmp_path):
-    if not tune.mpc_available():
-        pytest.skip("wbc.MPC (the walking controller) is not in this build yet")
     # The first push of s2-push (forward 50 N + sideways 75 N at 3.1 s), 4 s of walk.
     s = tune.PRESETS["s2-push"]
     s = s.replace(duration=4.0, pushes=s.pushes[:1])

@@ -3,13 +3,15 @@
 `optimize` tunes a `Scenario` (a preset such as ``s2-push`` or a TOML file, see
 `load_scenario`) by Bayesian optimization of J(δ) (eq. 2); each run is a directory whose
 SQLite database keeps every finished evaluation, so a killed run resumes with nothing
-lost. `evaluate_points` evaluates fixed weights as such a run. `run_walk` composes
-plan → MPC → episode. `write_report` draws the paper's figures and a meshcat HTML replay
-of a run; ``robustwalk reproduce`` (`tune._reproduce`) runs the paper's three scenarios
-and reports them against its published results. Beyond the paper: disturbances as
-distributions (`DisturbanceSpec`) with K episodes per evaluation on common random numbers,
-risk aggregates (`Aggregate`: mean, CVaR, worst), safe exploration
-(`SafeBayesianOptimizer`), `evaluate_weights` and `transfer`.
+lost. `evaluate_points` evaluates fixed weights as such a run. `run_walk` is the one
+composition of plan → controller → episode (the objective, ``robustwalk walk`` and
+``bench mpc`` use it) and `score_walk` the one scoring of J. `write_report` draws the
+paper's figures and a meshcat HTML replay of a run; ``robustwalk reproduce``
+(`tune._reproduce`) runs the paper's three scenarios and reports them against its
+published results. The command line and the benchmarks are the subpackage `tune.cli`.
+Beyond the paper: disturbances as distributions (`DisturbanceSpec`) with K episodes per
+evaluation on common random numbers, risk aggregates (`Aggregate`: mean, CVaR, worst),
+safe exploration (`SafeBayesianOptimizer`), `evaluate_weights` and `transfer`.
 """
 
 from ._bo import BayesianOptimizer, SafeBayesianOptimizer
@@ -33,26 +35,26 @@ from ._objective import (
     WalkObjective,
     evaluation_seed,
     make_objective,
+    score_walk,
+    velocity_reference,
     walk_cost,
 )
 from ._optimize import OptimizeResult, Progress, evaluate_points, load_run, optimize
-from ._presets import PRESETS
+from ._presets import PRESETS, load_scenario
 from ._report import report_summary, write_replay_html, write_report
 from ._risk import Aggregate, cvar, wilson_interval
 from ._scenario import (
     ControllerKind,
     ObjectiveKind,
     ObjectiveSpec,
-    PushSpec,
     Scenario,
     Simulator,
     WeightSpace,
-    load_scenario,
     scenario_from_dict,
     scenario_to_toml,
 )
 from ._store import Record, RunStore
-from ._walk import EvaluationTimeout, WalkResult, mpc_available, run_walk
+from ._walk import EvaluationTimeout, WalkResult, run_walk
 
 __all__ = [
     "PRESETS",
@@ -74,7 +76,6 @@ __all__ = [
     "OptimizeResult",
     "Progress",
     "PushDistribution",
-    "PushSpec",
     "QuadraticObjective",
     "Record",
     "RunStore",
@@ -95,13 +96,14 @@ __all__ = [
     "load_run",
     "load_scenario",
     "make_objective",
-    "mpc_available",
     "optimize",
     "report_summary",
     "run_walk",
     "scenario_from_dict",
     "scenario_to_toml",
+    "score_walk",
     "transfer",
+    "velocity_reference",
     "walk_cost",
     "wilson_interval",
     "write_replay_html",

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import TuneError
+from ._fields import _check_keys, _FieldError, push_to_dict
 
 __all__ = [
     "Disturbance",
@@ -60,8 +61,6 @@ def episode_seed(run_seed: int, k: int) -> int:
 
 
 def _err(path: str, message: str) -> TuneError:
-    from ._scenario import _FieldError
-
     return _FieldError(path, message)
 
 
@@ -94,12 +93,6 @@ def _pair_out(r: tuple[float, float]) -> float | list[float]:
     return r[0] if r[0] == r[1] else [r[0], r[1]]
 
 
-def _check_keys(table: Mapping[str, Any], valid: Sequence[str], path: str) -> None:
-    from ._scenario import _check_keys as check
-
-    check(table, valid, path)
-
-
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class PushDistribution:
     """Random pushes: how many, how strong, which way, when, how long.
@@ -123,8 +116,6 @@ class PushDistribution:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], path: str = "random.pushes") -> PushDistribution:
-        from ._scenario import _FieldError
-
         if not isinstance(d, Mapping):
             raise _err(path, f"expected a table, got {d!r}")
         _check_keys(d, ("count", "force", "direction", "start", "duration", "link"), path)
@@ -248,7 +239,7 @@ class Disturbance:
 
     Attributes:
         seed: the seed it was drawn from (also the episode's simulator seed).
-        pushes: the random pushes (`PushSpec`), in start order.
+        pushes: the random pushes (`sim.Push`), in start order.
         friction: ground friction, or None to keep the scenario's fixed one.
         torso_mass_scale: factor on the torso link's mass (1 = none).
         torso_com_offset: offset of the torso link's CoM in its frame, (3,). [m]
@@ -268,7 +259,7 @@ class Disturbance:
         return self.torso_mass_scale != 1.0 or any(self.torso_com_offset)
 
     def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"seed": self.seed, "pushes": [p.to_dict() for p in self.pushes]}
+        d: dict[str, Any] = {"seed": self.seed, "pushes": [push_to_dict(p) for p in self.pushes]}
         if self.friction is not None:
             d["friction"] = self.friction
         if self.model_error:
@@ -339,10 +330,10 @@ class DisturbanceSpec:
         Every part is drawn from its own stream of the seed, so switching one part on or
         off does not change what the others draw.
         """
-        from ._scenario import PushSpec
+        import sim
 
         streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)]
-        pushes: list[PushSpec] = []
+        pushes: list[sim.Push] = []
         if self.pushes is not None:
             p, rng = self.pushes, streams[0]
             n = int(rng.integers(p.count[0], p.count[1] + 1))
@@ -356,7 +347,7 @@ class DisturbanceSpec:
                 start = rng.uniform(*p.start)
                 duration = rng.uniform(*p.duration)
                 pushes.append(
-                    PushSpec(
+                    sim.Push(
                         force=(magnitude * math.cos(heading), magnitude * math.sin(heading), 0.0),
                         start=start,
                         duration=duration,

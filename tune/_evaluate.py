@@ -227,8 +227,7 @@ def resolve_target(scenario: Scenario, text: str) -> Scenario:
         if seed < 0:
             raise TuneError(f"bad --to {text!r}: seed:N needs an integer N >= 0")
         return scenario.replace(seed=seed)
-    from ._presets import PRESETS
-    from ._scenario import load_scenario
+    from ._presets import PRESETS, load_scenario
 
     if text not in PRESETS and not Path(text).is_file():
         valid = [s.value for s in Simulator] + list(robots.ROBOTS) + ["seed:N"] + list(PRESETS)

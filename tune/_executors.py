@@ -89,9 +89,14 @@ class EvaluationPool:
                 self._client = Client(self._cluster)
             else:
                 self._client = Client(address, timeout=30)
-        except (OSError, TimeoutError, ValueError) as e:
+        except Exception as e:
+            # Not only OSError and TimeoutError: a peer that is not a Dask scheduler can
+            # answer with bytes distributed reads as a frame length of exabytes
+            # (MemoryError). Whatever the cause, the address is the user's to fix.
             self.close()
-            raise TuneError(f"cannot connect to the Dask scheduler {address!r}: {e}") from e
+            raise TuneError(
+                f"cannot connect to the Dask scheduler {address!r}: {type(e).__name__}: {e}"
+            ) from e
         # pure=False: every call runs, even with the same arguments (a retried point).
         return self._client.get_executor(pure=False)
 

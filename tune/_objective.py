@@ -31,7 +31,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ._errors import TuneError
-from ._scenario import ObjectiveKind, Scenario
+from ._scenario import DEFAULT_FALL_THRESHOLD, DEFAULT_LAMBDA, ObjectiveKind, Scenario
+from ._walk import episode_arrays
 
 __all__ = [
     "CostParts",
@@ -42,6 +43,8 @@ __all__ = [
     "WalkObjective",
     "evaluation_seed",
     "make_objective",
+    "score_walk",
+    "velocity_reference",
     "walk_cost",
 ]
 
@@ -197,9 +200,9 @@ def _rest_tracking(
     return float(np.sum(v_des(ts) ** 2) * (t_to - t_from) / n)
 
 
-def _gait_velocity(scenario: Scenario) -> Callable[[np.ndarray], np.ndarray]:
-    """v_des(t) of the scenario's gait: (v, 0) while walking, 0 otherwise."""
-    gait = scenario.make_gait()
+def velocity_reference(gait: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """v_des(t) of a `planner.Gait`, times (m,) -> (m, 2): (v(t), 0) (ramps included),
+    0 while stepping in place. [m/s]"""
 
     def v_des(ts: np.ndarray) -> np.ndarray:
         ts = np.atleast_1d(ts)
@@ -208,6 +211,46 @@ def _gait_velocity(scenario: Scenario) -> Callable[[np.ndarray], np.ndarray]:
         return out
 
     return v_des
+
+
+def score_walk(
+    plan: Any,
+    episode: Any,
+    v_des: Callable[[np.ndarray], np.ndarray],
+    *,
+    duration: float,
+    lambda_: float = DEFAULT_LAMBDA,
+    threshold: float = DEFAULT_FALL_THRESHOLD,
+    log: Mapping[str, np.ndarray] | None = None,
+) -> CostParts:
+    """J(δ) of a walked episode (`walk_cost` on its log): the one scoring of a walk, used
+    by the objective and by ``robustwalk walk``.
+
+    Args:
+        plan: the `planner.Plan` walked (its CoM height is h_des).
+        episode: the `sim.Episode`.
+        v_des: the reference velocity (`velocity_reference` of the gait).
+        duration: the episode's nominal length. [s]
+        lambda_, threshold: λ and the height tolerance of J (the scenario's defaults).
+        log: `episode_arrays` of the episode, if the caller has them already.
+    """
+    log = episode_arrays(episode) if log is None else log
+    return walk_cost(
+        log["t"],
+        log["com_vel"][:, :2],
+        v_des,
+        duration=duration,
+        h_final=float(log["com"][-1, 2]) if len(log["com"]) else math.nan,
+        h_des=float(plan.com_height),
+        lambda_=lambda_,
+        threshold=threshold,
+        fell=bool(episode.fell),
+    )
+
+
+def _gait_velocity(scenario: Scenario) -> Callable[[np.ndarray], np.ndarray]:
+    """v_des(t) of the scenario's gait."""
+    return velocity_reference(scenario.make_gait())
 
 
 def _fall_cost_from(
@@ -294,6 +337,20 @@ def _robot(name: str) -> Any:
     return robots.load(name)
 
 
+def scenario_robot(scenario: Scenario) -> Any:
+    """The scenario's `robots.Robot`, loaded once per process.
+
+    Raises:
+        TuneError: the robot does not load (an unknown name, a bad file), naming the field.
+    """
+    import robots
+
+    try:
+        return _robot(scenario.robot)
+    except robots.RobotError as e:
+        raise TuneError(f"scenario {scenario.name!r}: robot: {e}") from None
+
+
 class WalkObjective:
     """J(δ) of the scenario's closed loop: plan → controller → simulated episode.
 
@@ -305,7 +362,7 @@ class WalkObjective:
         self.scenario = scenario
         self._v_des = _gait_velocity(scenario)
         # h_des is the plan's CoM height; before any plan, the robot's standing CoM height.
-        self._h_guess = float(_robot(scenario.robot).com_height)
+        self._h_guess = float(scenario_robot(scenario).com_height)
         self.fall_cost = _fall_cost_from(self._v_des, scenario, self._h_guess)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -395,22 +452,12 @@ class WalkObjective:
         return apply(s.controller_settings, s.weights.controller_values(weights), _robot(s.robot))
 
     def _score(self, result: Any, weights: dict[str, float], seed: int, wall: float) -> Evaluation:
-        from ._walk import episode_arrays
-
         s = self.scenario
         plan, episode = result.plan, result.episode
-        log = episode_arrays(episode, s.robot)
-        h_des = float(plan.com_height)
-        parts = walk_cost(
-            log["t"],
-            log["com_vel"][:, :2],
-            self._v_des,
-            duration=s.duration,
-            h_final=float(log["com"][-1, 2]) if len(log["com"]) else math.nan,
-            h_des=h_des,
-            lambda_=s.lambda_,
-            threshold=s.fall_threshold,
-            fell=bool(episode.fell),
+        log = episode_arrays(episode)
+        parts = score_walk(
+            plan, episode, self._v_des, duration=s.duration, lambda_=s.lambda_,
+            threshold=s.fall_threshold, log=log,
         )
         trace = _trace(log, self._v_des, plan)
         try:

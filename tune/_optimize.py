@@ -21,6 +21,7 @@ import contextlib
 import dataclasses
 import logging
 import os
+import shutil
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -33,10 +34,9 @@ from ._bo import make_optimizer
 from ._episodes import run_evaluations
 from ._errors import TuneError
 from ._executors import EvaluationPool, PendingEvaluation
-from ._objective import Evaluation, Objective, evaluation_seed, make_objective
-from ._scenario import ControllerKind, ObjectiveKind, Scenario, scenario_from_dict
+from ._objective import Evaluation, Objective, evaluation_seed, make_objective, scenario_robot
+from ._scenario import ObjectiveKind, Scenario, scenario_from_dict
 from ._store import DB_NAME, TMP_SUFFIX, Record, RunStore
-from ._walk import mpc_available
 
 __all__ = ["OptimizeResult", "Progress", "evaluate_points", "load_run", "optimize"]
 
@@ -65,7 +65,8 @@ class OptimizeResult:
     """A tuning run's outcome.
 
     Attributes:
-        run_dir: the run directory.
+        run_dir: the run directory; None for a run of `optimize` without ``out`` (its
+            temporary directory is gone).
         scenario: the scenario tuned.
         seed: the run seed.
         best_weights: the tuned weights of the cheapest evaluation {name: value}.
@@ -77,7 +78,7 @@ class OptimizeResult:
             evaluations' own wall times). [s]
     """
 
-    run_dir: Path
+    run_dir: Path | None
     scenario: Scenario
     seed: int
     best_weights: dict[str, float]
@@ -95,6 +96,11 @@ class OptimizeResult:
     def best_so_far(self) -> np.ndarray:
         """Running minimum of J per call, shape (n,)."""
         return np.minimum.accumulate(self.costs) if self.history else np.zeros(0)
+
+    @property
+    def best_planner_weights(self) -> Any:
+        """The best point's `planner.Weights` (α, β, γ per axis; fixed weights filled in)."""
+        return self.scenario.weights.to_planner(self.best_weights)
 
     def start_record(self) -> Record | None:
         return next((r for r in self.history if r.call == 0), None)
@@ -129,8 +135,9 @@ def optimize(
     Args:
         scenario: what to tune; with ``resume`` it may be None (taken from the run) and must
             otherwise equal the run's.
-        out: the run directory; must not exist (or be empty) unless ``resume``. None: a new
-            temporary directory.
+        out: the run directory; must not exist (or be empty) unless ``resume``. None: a
+            temporary directory, deleted when the run ends (the result keeps every
+            evaluation; its ``run_dir`` is None).
         calls: total number of evaluations, the start point included (default
             ``scenario.calls``). A resumed run may raise it.
         initial_points: evaluations before the GP model is used (default
@@ -157,10 +164,49 @@ def optimize(
         raise TuneError(f"calls must be >= 1, got {calls}")
     if initial_points is not None and initial_points < 1:
         raise TuneError(f"initial_points must be >= 1, got {initial_points}")
-    run_dir = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="robustwalk-tune-"))
-    store, scenario, run_seed, n_initial = _open_run(
-        run_dir, scenario, resume=resume, seed=seed, initial_points=initial_points
-    )
+    if out is None and resume:
+        raise TuneError("resume needs the run directory (out)")
+    temporary = out is None
+    run_dir = Path(tempfile.mkdtemp(prefix="robustwalk-tune-")) if temporary else Path(out)
+    with contextlib.ExitStack() as stack:
+        if temporary:  # the result keeps the history; the directory goes with the run
+            stack.callback(shutil.rmtree, run_dir, ignore_errors=True)
+        pools: list[EvaluationPool] = []
+
+        def start() -> None:
+            # The pool before the run's database: a Dask scheduler that cannot be reached
+            # leaves nothing written.
+            pools.append(
+                stack.enter_context(
+                    _pool_context(pool, workers=workers, dask=dask, executor=executor)
+                )
+            )
+
+        store, scenario, run_seed, n_initial = _open_run(
+            run_dir, scenario, resume=resume, seed=seed, initial_points=initial_points,
+            start=start,
+        )
+        result = _optimize(
+            store, pools[0], scenario, run_dir, run_seed=run_seed, n_initial=n_initial,
+            calls=calls, workers=workers, objective=objective, callback=callback,
+        )
+    return dataclasses.replace(result, run_dir=None) if temporary else result
+
+
+def _optimize(
+    store: RunStore,
+    pool: EvaluationPool,
+    scenario: Scenario,
+    run_dir: Path,
+    *,
+    run_seed: int,
+    n_initial: int,
+    calls: int | None,
+    workers: int,
+    objective: Objective | None,
+    callback: Callable[[Progress], None] | None,
+) -> OptimizeResult:
+    """`optimize` on an open run and a started pool."""
     t_run = time.perf_counter()
     try:
         if store.meta().get("kind", BO_RUN) != BO_RUN:
@@ -173,20 +219,19 @@ def optimize(
         store.set_meta({"calls": max(total, store.meta().get("calls", 0))})
         if objective is None:
             objective = make_objective(scenario, seed=run_seed, run_dir=run_dir)
-        with _pool_context(pool, workers=workers, dask=dask, executor=executor) as pool:
-            _log.info("tuning %s in %s on %s", scenario.name, run_dir, pool.description)
-            bo_seconds, eval_seconds = _loop(
-                store,
-                pool,
-                objective,
-                scenario,
-                run_dir,
-                seed=run_seed,
-                initial_points=n_initial,
-                total=total,
-                workers=workers,
-                callback=callback,
-            )
+        _log.info("tuning %s in %s on %s", scenario.name, run_dir, pool.description)
+        bo_seconds, eval_seconds = _loop(
+            store,
+            pool,
+            objective,
+            scenario,
+            run_dir,
+            seed=run_seed,
+            initial_points=n_initial,
+            total=total,
+            workers=workers,
+            callback=callback,
+        )
         result = _result(run_dir, store, scenario, run_seed)
         timings = {
             "run_s": time.perf_counter() - t_run,
@@ -205,20 +250,31 @@ def _open_run(
     resume: bool,
     seed: int | None,
     initial_points: int | None,
+    start: Callable[[], None] = lambda: None,
 ) -> tuple[RunStore, Scenario, int, int]:
+    """The run's store, scenario, seed and initial points, once everything is checked.
+
+    ``start`` is called when the run can start (its scenario runs, its directory is
+    right) and before a new run's database is written: what it raises leaves nothing.
+    """
     db = run_dir / DB_NAME
     if resume:
         if not db.is_file():
             raise TuneError(f"cannot resume {run_dir}: no {DB_NAME} there (not a run directory)")
         store = RunStore(db, create=False)
-        meta = store.meta()
-        stored = scenario_from_dict(meta["scenario"], source=f"{run_dir}/{DB_NAME}")
-        if scenario is not None and scenario.to_dict() != stored.to_dict():
+        try:
+            meta = store.meta()
+            stored = scenario_from_dict(meta["scenario"], source=f"{run_dir}/{DB_NAME}")
+            if scenario is not None and scenario.to_dict() != stored.to_dict():
+                raise TuneError(
+                    f"{run_dir} was started with scenario {stored.name!r} and other settings; "
+                    "resume it with the same scenario, or start a new run with another --out"
+                )
+            check_runnable(stored)
+            start()
+        except BaseException:
             store.close()
-            raise TuneError(
-                f"{run_dir} was started with scenario {stored.name!r} and other settings; "
-                "resume it with the same scenario, or start a new run with another --out"
-            )
+            raise
         run_seed = int(meta["seed"])
         if seed is not None and seed != run_seed:
             _log.warning("resuming with the run's seed %d, not %d", run_seed, seed)
@@ -239,6 +295,7 @@ def _open_run(
     if run_seed < 0:
         raise TuneError(f"seed must be >= 0, got {run_seed}")
     n_initial = scenario.initial_points if initial_points is None else int(initial_points)
+    start()
     run_dir.mkdir(parents=True, exist_ok=True)
     from robots import __version__
 
@@ -262,11 +319,7 @@ def check_runnable(scenario: Scenario) -> None:
     if scenario.objective.kind is not ObjectiveKind.WALK:
         return
     scenario.make_gait()
-    if scenario.controller is ControllerKind.MPC and not mpc_available():
-        raise TuneError(
-            f"scenario {scenario.name!r} walks with the MPC, but wbc.MPC is not available "
-            'in this build; set controller = "pd" to run it with the standing PD baseline'
-        )
+    scenario_robot(scenario)
 
 
 def _loop(
@@ -461,9 +514,35 @@ def evaluate_points(
             raise TuneError("evaluate_points needs at least one point")
     elif not resume:
         raise TuneError("evaluate_points needs a scenario and points (or resume=True)")
-    store, scenario, run_seed, _ = _open_run(
-        run_dir, scenario, resume=resume, seed=None, initial_points=1
-    )
+    with contextlib.ExitStack() as stack:
+        pools: list[EvaluationPool] = []
+
+        def start() -> None:  # the pool first: an unreachable scheduler writes nothing
+            pools.append(
+                stack.enter_context(_pool_context(pool, workers=workers, dask=dask, executor=None))
+            )
+
+        store, scenario, run_seed, _ = _open_run(
+            run_dir, scenario, resume=resume, seed=None, initial_points=1, start=start
+        )
+        return _evaluate_points(
+            store, pools[0], scenario, run_dir, points, run_seed=run_seed, resume=resume,
+            callback=callback,
+        )
+
+
+def _evaluate_points(
+    store: RunStore,
+    pool: EvaluationPool,
+    scenario: Scenario,
+    run_dir: Path,
+    points: Sequence[Mapping[str, float]] | None,
+    *,
+    run_seed: int,
+    resume: bool,
+    callback: Callable[[Progress], None] | None,
+) -> OptimizeResult:
+    """`evaluate_points` on an open run and a started pool."""
     t_run = time.perf_counter()
     try:
         meta = store.meta()
@@ -506,18 +585,17 @@ def evaluate_points(
                         Progress(done=len(done), total=len(points), best_cost=best, last=record)
                     )
 
-            with _pool_context(pool, workers=workers, dask=dask, executor=None) as p:
-                _log.info("evaluating %d points of %s in %s", len(todo), scenario.name, run_dir)
-                _evaluate(
-                    store,
-                    p,
-                    objective,
-                    run_dir,
-                    todo,
-                    on_record=finished,
-                    scenario=scenario,
-                    run_seed=run_seed,
-                )
+            _log.info("evaluating %d points of %s in %s", len(todo), scenario.name, run_dir)
+            _evaluate(
+                store,
+                pool,
+                objective,
+                run_dir,
+                todo,
+                on_record=finished,
+                scenario=scenario,
+                run_seed=run_seed,
+            )
         result = _result(run_dir, store, scenario, run_seed)
         timings = {
             "run_s": time.perf_counter() - t_run,

@@ -10,12 +10,18 @@ future work).
 
 from __future__ import annotations
 
+import difflib
+import tomllib
 from collections.abc import Iterator, Mapping
+from pathlib import Path
+
+import sim
 
 from ._disturbance import DisturbanceSpec, PushDistribution
-from ._scenario import ObjectiveSpec, PushSpec, Scenario, WeightSpace
+from ._errors import TuneError
+from ._scenario import ObjectiveSpec, Scenario, WeightSpace, scenario_from_dict
 
-__all__ = ["PRESETS", "preset_names"]
+__all__ = ["PRESETS", "load_scenario"]
 
 #: The paper's walk: step in place, walk at v_des from 2 s to 8 s, step in place. The
 #: paper walks its 41 kg robot at 1 m/s; our MPC on G1 falls at 1 m/s (about 3 s in,
@@ -30,11 +36,11 @@ PAPER_GAIT: dict[str, float] = {
 _DURATION = 10.0  # [s]
 
 #: Scenario 1 case (b): a lateral 60 N push from 4.9 s to 5.1 s.
-S1_PUSH = (PushSpec(force=(0.0, 60.0, 0.0), start=4.9, duration=0.2),)
+S1_PUSH = (sim.Push(force=(0.0, 60.0, 0.0), start=4.9, duration=0.2),)
 #: Scenario 2: forward 50 N + sideways 75 N at 3.1 s, sideways 65 N + backward 75 N at 6.1 s.
 S2_PUSHES = (
-    PushSpec(force=(50.0, 75.0, 0.0), start=3.1, duration=0.2),
-    PushSpec(force=(-75.0, -65.0, 0.0), start=6.1, duration=0.2),
+    sim.Push(force=(50.0, 75.0, 0.0), start=3.1, duration=0.2),
+    sim.Push(force=(-75.0, -65.0, 0.0), start=6.1, duration=0.2),
 )
 
 
@@ -208,5 +214,28 @@ class _Presets(Mapping[str, Scenario]):
 PRESETS: Mapping[str, Scenario] = _Presets()
 
 
-def preset_names() -> tuple[str, ...]:
-    return tuple(PRESETS)
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A preset by name (see `tune.PRESETS`) or a scenario TOML file.
+
+    Raises:
+        TuneError: unknown preset and no such file (the message lists the presets), a file
+            that is not valid TOML, or a bad field.
+    """
+    key = str(name_or_path)
+    if key in PRESETS:
+        return PRESETS[key]
+    path = Path(name_or_path)
+    if not path.is_file():
+        close = difflib.get_close_matches(key, list(PRESETS), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise TuneError(
+            f"unknown scenario {key!r}{hint}: neither a preset nor a file; "
+            f"presets: {', '.join(PRESETS)}"
+        )
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise TuneError(f"{path}: not valid TOML: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise TuneError(f"{path}: cannot read: {e}") from None
+    return scenario_from_dict(data, source=str(path))

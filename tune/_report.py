@@ -194,22 +194,29 @@ def _fig_weights(result: OptimizeResult) -> Any:
     names = space.tuned
     w = np.array([[r.weights[n] for n in names] for r in result.history])
     order = np.arange(len(w))
+    calls = np.array([r.call for r in result.history]) + 1  # counted from 1, as the cost plot
     best = result.history.index(result.best_record())
     if len(names) == 2:
         fig, ax = plt.subplots(figsize=(5.2, 4.6))
         ax.plot(w[:, 0], w[:, 1], "-", color="0.75", lw=0.8, zorder=1)
-        sc = ax.scatter(w[:, 0], w[:, 1], c=order, cmap="viridis", zorder=2)
-        ax.plot(*w[0], "s", ms=10, mfc="none", mec="k", label="start")
-        ax.plot(*w[best], "*", ms=16, color="tab:red", label="best")
-        ax.set_xlim(*space.bounds[names[0]])
-        ax.set_ylim(*space.bounds[names[1]])
-        if names[0] in space.log:
-            ax.set_xscale("log")
-        if names[1] in space.log:
-            ax.set_yscale("log")
+        sc = ax.scatter(w[:, 0], w[:, 1], c=calls, cmap="viridis", zorder=2, clip_on=False)
+        # Markers on a bound (β = 0 is common) are drawn whole, not cut by the axes.
+        ax.plot(*w[0], "s", ms=10, mfc="none", mec="k", label="start", clip_on=False, zorder=3)
+        ax.plot(*w[best], "*", ms=16, color="tab:red", label="best", clip_on=False, zorder=4)
+        for j, (set_lim, set_scale) in enumerate(
+            ((ax.set_xlim, ax.set_xscale), (ax.set_ylim, ax.set_yscale))
+        ):
+            lo, hi = space.bounds[names[j]]
+            if names[j] in space.log:
+                set_scale("log")
+                pad = (hi / lo) ** 0.03
+                set_lim(lo / pad, hi * pad)
+            else:
+                pad = 0.03 * (hi - lo)
+                set_lim(lo - pad, hi + pad)
         ax.set_xlabel(names[0])
         ax.set_ylabel(names[1])
-        fig.colorbar(sc, ax=ax, label="call")
+        fig.colorbar(sc, ax=ax, label="call (from 1, as in cost.png)")
         ax.legend(loc="best")
     elif len(names) == 1:
         fig, ax = plt.subplots(figsize=(6.4, 3.6))
@@ -271,8 +278,12 @@ def _fig_com_velocity(result: OptimizeResult, traces: dict[str, dict]) -> Any:
     axes[0].set_ylabel("CoM vx [m/s]")
     axes[1].set_ylabel("CoM vy [m/s]")
     axes[1].set_xlabel("t [s]")
-    axes[0].legend(loc="best", fontsize=7)
+    # Below the plots, where it covers no curve.
     axes[0].set_title(f"{result.scenario.name}: CoM velocity, best vs start weights")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), fontsize=7,
+               ncol=1, frameon=False)
+    fig.tight_layout()
     for ax in axes:
         ax.grid(alpha=0.3)
     return fig
@@ -282,7 +293,9 @@ def _fig_footsteps(result: OptimizeResult, traces: dict[str, dict]) -> Any:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Rectangle
 
-    fig, axes = plt.subplots(len(traces), 1, figsize=(8.0, 2.6 * len(traces)), squeeze=False)
+    fig, axes = plt.subplots(
+        len(traces), 1, figsize=(8.0, 2.6 * len(traces)), squeeze=False, layout="constrained"
+    )
     for ax, (label, tr) in zip(axes[:, 0], traces.items(), strict=True):
         length, width = tr.get("sole_size", np.array([0.17, 0.05]))
         for k, f in enumerate(tr.get("footsteps", np.zeros((0, 3)))):
@@ -329,7 +342,11 @@ def _fig_footsteps(result: OptimizeResult, traces: dict[str, dict]) -> Any:
 def write_replay_html(robot_name: str, trace: dict[str, np.ndarray], path: str | Path) -> Path:
     """A self-contained HTML file replaying ``trace["q"]`` in meshcat, at `REPLAY_FPS`.
 
-    Starts a meshcat server on localhost for the time it takes to build the scene.
+    The camera looks at the walk from a three-quarter view far enough back to hold the
+    whole robot over the whole walk; the planned footsteps (``trace["footsteps"]``,
+    ``trace["sole_size"]``) and the CoM path (``trace["com"]``) are drawn on the ground
+    when the trace has them. Starts a meshcat server on localhost for the time it takes
+    to build the scene.
 
     Args:
         robot_name: the `robots.load` name.
@@ -338,6 +355,8 @@ def write_replay_html(robot_name: str, trace: dict[str, np.ndarray], path: str |
     """
     import meshcat
     import meshcat.animation
+    import meshcat.geometry as mg
+    import meshcat.transformations as mt
     import pinocchio as pin
     from pinocchio.visualize import MeshcatVisualizer
 
@@ -365,6 +384,8 @@ def write_replay_html(robot_name: str, trace: dict[str, np.ndarray], path: str |
         viz = MeshcatVisualizer(robot.model, pin.GeometryModel(), visual)
         viz.initViewer(viewer=vis)
         viz.loadViewerModel(rootNodeName=robot.name)
+        _draw_plan(vis, trace, mg, mt)
+        _frame_camera(vis, q[:, :3], float(robot.q_standing[2]), mt)
         anim = meshcat.animation.Animation(default_framerate=REPLAY_FPS)
         for frame, i in enumerate(idx):
             with anim.at_frame(vis, frame) as f:
@@ -383,3 +404,43 @@ def write_replay_html(robot_name: str, trace: dict[str, np.ndarray], path: str |
     path = Path(path)
     path.write_text(html)
     return path
+
+
+def _draw_plan(vis: Any, trace: dict[str, np.ndarray], mg: Any, mt: Any) -> None:
+    """The planned footsteps (thin boxes on the ground) and the CoM path (a line)."""
+    steps = np.asarray(trace.get("footsteps", np.zeros((0, 3))), dtype=float)
+    length, width = np.asarray(trace.get("sole_size", (0.17, 0.05)), dtype=float)[:2]
+    left = np.asarray(trace.get("footstep_side", np.ones(len(steps), dtype=bool)), dtype=bool)
+    for k, f in enumerate(steps):
+        colour = 0x1f77b4 if left[k] else 0x9467bd
+        node = vis["plan"]["footsteps"][f"{k:03d}"]
+        node.set_object(
+            mg.Box([length, width, 0.002]),
+            mg.MeshLambertMaterial(color=colour, opacity=0.6, transparent=True),
+        )
+        node.set_transform(mt.translation_matrix([f[0], f[1], 0.001]))
+    com = np.asarray(trace.get("com", np.zeros((0, 3))), dtype=float)
+    com = com[np.all(np.isfinite(com), axis=1)]
+    if len(com) > 1:
+        ground = np.column_stack([com[:, 0], com[:, 1], np.full(len(com), 0.003)])
+        vis["plan"]["com"].set_object(
+            mg.Line(mg.PointsGeometry(ground.T.astype(np.float32)),
+                    mg.LineBasicMaterial(color=0xd62728))
+        )
+
+
+def _frame_camera(vis: Any, base: np.ndarray, height: float, mt: Any) -> None:
+    """Aim meshcat's camera at the middle of the walk from a three-quarter view (ahead
+    of the robot, to its right, above), far enough back to hold the robot (``height``
+    [m]) and the whole path of its base ``base`` (n, 3) [m]."""
+    xy = base[np.all(np.isfinite(base), axis=1), :2]
+    lo, hi = (xy.min(axis=0), xy.max(axis=0)) if len(xy) else (np.zeros(2), np.zeros(2))
+    centre = (lo + hi) / 2
+    extent = max(float(np.max(hi - lo)), 2.0 * height)
+    distance = 1.6 * extent + 1.0  # [m]
+    vis["/Cameras/default"].set_transform(
+        mt.translation_matrix([centre[0], centre[1], 0.5 * height])
+    )
+    # The camera's own position is in meshcat's y-up frame: (x, up, -y).
+    d = distance / np.sqrt(3.0)
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [d, 0.6 * d, d])

@@ -33,12 +33,21 @@ from typing import Any
 
 import numpy as np
 
+import sim
+
 from ._errors import TuneError
 from ._executors import EvaluationPool
-from ._optimize import OptimizeResult, Progress, check_runnable, evaluate_points, optimize
+from ._optimize import (
+    OptimizeResult,
+    Progress,
+    check_runnable,
+    evaluate_points,
+    load_run,
+    optimize,
+)
 from ._presets import PRESETS
-from ._scenario import PushSpec, Scenario, Simulator
-from ._store import DB_NAME, RunStore
+from ._scenario import Scenario, Simulator
+from ._store import DB_NAME, Record, RunStore
 
 __all__ = [
     "PAPER",
@@ -293,7 +302,7 @@ def plan_runs(settings: ReproduceSettings) -> tuple[SubRun, ...]:
             )
         )
         for t in settings.push_times:
-            push = PushSpec(force=S1_PUSH_FORCE, start=t, duration=S1_PUSH_DURATION)
+            push = sim.Push(force=S1_PUSH_FORCE, start=t, duration=S1_PUSH_DURATION)
             case = f"push-t{t:.2f}"
             scenario = _adapt(PRESETS["s1-push"], settings, f"s1-{case}", pushes=(push,))
             points = (_point(0, 0), _point(70, 0))
@@ -582,4 +591,35 @@ def _eta(
         return remaining * elapsed / session_done
     if walls:
         return remaining * float(np.median(walls)) / workers
+    return None
+
+
+def load_subrun(out: Path, run: SubRun) -> OptimizeResult | None:
+    """The result of a sub-run of the reproduction in ``out``; None before it has one."""
+    if not (out / run.path / DB_NAME).is_file():
+        return None
+    try:
+        return load_run(out / run.path)
+    except TuneError:  # no finished evaluation yet
+        return None
+
+
+def load_trace(run_dir: Path, record: Record) -> dict[str, np.ndarray] | None:
+    """The saved episode trace of an evaluation of a run, if it has one."""
+    if not record.episode or not (run_dir / record.episode).is_file():
+        return None
+    with np.load(run_dir / record.episode, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def record_at(result: OptimizeResult | None, beta: float, gamma: float) -> Record | None:
+    """The evaluation of a run at (β, γ), if it has one."""
+    if result is None:
+        return None
+    for r in result.history:
+        if (
+            abs(r.weights.get("beta", -1) - beta) < 1e-9
+            and abs(r.weights.get("gamma", -1) - gamma) < 1e-9
+        ):
+            return r
     return None

@@ -13,8 +13,16 @@ from typing import Any
 import numpy as np
 
 from ._optimize import OptimizeResult
-from ._reproduce import CASES, PAPER, S1_PAPER_PUSH_TIME, ReproduceSettings, SubRun
-from ._reproduce_report import _load, _record, _trace
+from ._reproduce import (
+    CASES,
+    PAPER,
+    S1_PAPER_PUSH_TIME,
+    ReproduceSettings,
+    SubRun,
+    load_subrun,
+    load_trace,
+    record_at,
+)
 
 __all__ = ["FIGURES_DIR", "write_figures"]
 
@@ -39,10 +47,10 @@ def _s1_traces(out: Path, runs: list[SubRun]) -> list[tuple[str, str, dict, Any]
     for path, panel, weights in picks:
         if path not in by_path:
             continue
-        res = _load(out, by_path[path])
+        res = load_subrun(out, by_path[path])
         for bg in weights:
-            rec = _record(res, *bg)
-            tr = None if rec is None else _trace(res.run_dir, rec)
+            rec = record_at(res, *bg)
+            tr = None if rec is None else load_trace(res.run_dir, rec)
             if tr is not None:
                 label = f"β = {bg[0]:g}, γ = {bg[1]:g}"
                 if rec.fell and rec.info.get("fall_time") is not None:
@@ -246,7 +254,7 @@ def write_figures(
             "s1_rcof.png",
             "Scenario 1(c): planned and measured RCoF against the floor's μ.",
         )
-    bo = {(r.number, r.case): _load(out, r) for r in runs if r.number > 1}
+    bo = {(r.number, r.case): load_subrun(out, r) for r in runs if r.number > 1}
     bo = {k: v for k, v in bo.items() if v is not None}
     s2 = {case: res for (n, case), res in bo.items() if n == 2}
     if s2:

@@ -24,8 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import TuneError
-from ._optimize import OptimizeResult, load_run
+from ._optimize import OptimizeResult
 from ._reproduce import (
     PAPER,
     PAPER_VELOCITY,
@@ -34,10 +33,13 @@ from ._reproduce import (
     ReproduceSettings,
     SubRun,
     code_version,
+    load_subrun,
+    load_trace,
     plan_runs,
     read_manifest,
+    record_at,
 )
-from ._store import DB_NAME, Record
+from ._store import Record
 
 __all__ = ["AGREEMENT_RULES", "reproduction_tables", "settle_call", "write_reproduction_report"]
 
@@ -89,34 +91,6 @@ def settle_call(best_so_far: Sequence[float]) -> int:
     return int(np.argmax(best <= best[-1] + SETTLE_FRACTION * gain)) + 1
 
 
-def _load(out: Path, run: SubRun) -> OptimizeResult | None:
-    if not (out / run.path / DB_NAME).is_file():
-        return None
-    try:
-        return load_run(out / run.path)
-    except TuneError:  # no finished evaluation yet
-        return None
-
-
-def _trace(run_dir: Path, record: Record) -> dict[str, np.ndarray] | None:
-    if not record.episode or not (run_dir / record.episode).is_file():
-        return None
-    with np.load(run_dir / record.episode, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
-
-
-def _record(result: OptimizeResult | None, beta: float, gamma: float) -> Record | None:
-    if result is None:
-        return None
-    for r in result.history:
-        if (
-            abs(r.weights.get("beta", -1) - beta) < 1e-9
-            and abs(r.weights.get("gamma", -1) - gamma) < 1e-9
-        ):
-            return r
-    return None
-
-
 def _facts(result: OptimizeResult | None, record: Record | None) -> dict[str, Any] | None:
     """One S1 evaluation in numbers: fell, fall time, mean walking velocity, plan facts."""
     if result is None or record is None:
@@ -133,7 +107,7 @@ def _facts(result: OptimizeResult | None, record: Record | None) -> dict[str, An
         "mean_vx": None,
         "plan_max_rcof": record.info.get("plan", {}).get("max_rcof"),
         "plan_velocity": record.info.get("plan", {}).get("walk_velocity"),
-        "trace": _trace(result.run_dir, record),
+        "trace": load_trace(result.run_dir, record),
     }
     tr = facts["trace"]
     if tr is not None and not record.fell and len(tr["t"]):
@@ -207,8 +181,8 @@ def _scenario1(
 ) -> list[dict[str, Any]]:
     by_path = {r.path: r for r in runs if r.number == 1}
     rows: list[dict[str, Any]] = []
-    nominal = _load(out, by_path["s1/nominal"]) if "s1/nominal" in by_path else None
-    control = {bg: _facts(nominal, _record(nominal, *bg)) for bg in ((0, 0), (70, 0), (70, 30))}
+    nominal = load_subrun(out, by_path["s1/nominal"]) if "s1/nominal" in by_path else None
+    control = {bg: _facts(nominal, record_at(nominal, *bg)) for bg in ((0, 0), (70, 0), (70, 30))}
     v = settings.velocity
     name = robot.name.upper() if robot.name == "g1" else robot.name
     sp = _speed_note(settings)
@@ -275,8 +249,8 @@ def _scenario1(
     for bg, paper_outcome in ((0.0, 0.0), "fell"), ((70.0, 0.0), "walked"):
         counts[bg] = {"walked": 0, "fell_after_push": 0, "fell_before_push": 0, "n": 0}
         for run in push_runs:
-            res = _load(out, run)
-            fr = _facts(res, _record(res, *bg))
+            res = load_subrun(out, run)
+            fr = _facts(res, record_at(res, *bg))
             if fr is None or not run.scenario.pushes:  # dropped from a shortened episode
                 continue
             t_push = run.scenario.pushes[0].start if run.scenario.pushes else math.inf
@@ -291,8 +265,8 @@ def _scenario1(
         paper_run = next(
             (r for r in push_runs if r.case == f"push-t{S1_PAPER_PUSH_TIME:.2f}"), None
         )
-        res = _load(out, paper_run) if paper_run else None
-        fr = _facts(res, _record(res, *bg))
+        res = load_subrun(out, paper_run) if paper_run else None
+        fr = _facts(res, record_at(res, *bg))
         pushed = bool(paper_run and paper_run.scenario.pushes)
         cond_b = PAPER["scenario1"]["b"]["condition"] + sp
         if paper_run is not None and not pushed:
@@ -396,9 +370,9 @@ def _scenario1(
     )
 
     # (c) friction
-    slip = _load(out, by_path["s1/slip"]) if "s1/slip" in by_path else None
+    slip = load_subrun(out, by_path["s1/slip"]) if "s1/slip" in by_path else None
     cond_c = PAPER["scenario1"]["c"]["condition"] + sp
-    fc = {bg: _facts(slip, _record(slip, *bg)) for bg in ((70.0, 0.0), (70.0, 30.0))}
+    fc = {bg: _facts(slip, record_at(slip, *bg)) for bg in ((70.0, 0.0), (70.0, 30.0))}
     for bg, paper_outcome in ((70.0, 0.0), "fell"), ((70.0, 30.0), "walked"):
         fr, ctl = fc[bg], control.get(bg)
         if paper_outcome == "fell":
@@ -547,10 +521,10 @@ def _scenario2(
     rows = []
     sp = _speed_note(settings)
     nominal_run = next((r for r in runs if r.number == 2 and r.case == "nominal"), None)
-    nominal = None if nominal_run is None else _bo_facts(_load(out, nominal_run))
+    nominal = None if nominal_run is None else _bo_facts(load_subrun(out, nominal_run))
     for run in (r for r in runs if r.number == 2):
         case, paper = run.case, PAPER["scenario2"][run.case]
-        b = _bo_facts(_load(out, run))
+        b = _bo_facts(load_subrun(out, run))
         cond = _case_condition(case) + sp
         if b is None:
             for q, p in (("optimal (β, γ)", ""), ("best J", ""), ("calls until settled", "")):
@@ -658,11 +632,11 @@ def _scenario3(
         r.case: r for r in plan_runs(ReproduceSettings(**{**settings.to_dict(), "scenarios": (2,)}))
     }
     nominal_run = next((r for r in runs if r.number == 3 and r.case == "nominal"), None)
-    nominal = None if nominal_run is None else _bo_facts(_load(out, nominal_run))
+    nominal = None if nominal_run is None else _bo_facts(load_subrun(out, nominal_run))
     for run in (r for r in runs if r.number == 3):
         case = run.case
-        six = _bo_facts(_load(out, run))
-        two = _bo_facts(_load(out, two_runs[case]))
+        six = _bo_facts(load_subrun(out, run))
+        two = _bo_facts(load_subrun(out, two_runs[case]))
         paper = PAPER["scenario3"][case]
         paper_text = (
             "six weights reach the same J as two"
@@ -787,7 +761,7 @@ def _conditions(
 
 
 def _n_finished(out: Path, run: SubRun) -> int:
-    res = _load(out, run)
+    res = load_subrun(out, run)
     return 0 if res is None else len(res.history)
 
 

@@ -5,54 +5,7 @@ value is validated where it enters: unknown keys, wrong types, negative duration
 bounds that exclude the start point raise `TuneError` with the path of the bad field
 (``pushes[1].duration: must be > 0, got -0.2``).
 
-TOML layout (every key optional except ``name`` and ``duration``)::
-
-    name = "my-push"
-    description = "one line"
-    robot = "g1"
-    duration = 9.0            # [s]
-    friction = 1.0            # ground friction coefficient in the simulator
-    backend = "pybullet"      # or "mujoco"
-    controller = "mpc"        # or "pd" (stand still: a baseline and a test hook)
-    mu_max = 0.4              # friction coefficient the planner assumes
-    lambda = 1000.0           # fall penalty weight λ of J
-    fall_threshold = 0.1      # [m]
-    seed = 0
-    calls = 30
-    initial_points = 10
-    timeout = 1800.0          # [s] wall time allowed to one evaluation
-    replan = false            # re-plan the LIPM QP online from the measured CoM (MPC only)
-    episodes = 1              # K episodes per evaluation (with [random]: common random numbers)
-    objective = "mean"        # aggregate of the K episode costs: "mean", "cvar:A", "worst"
-                              # (this string form, or `aggregate` in the [objective] table)
-    safe = 0.2                # safe exploration, off unless given: only points with P(fall) < 0.2
-
-    [random]                  # disturbances as distributions (see tune._disturbance)
-
-    [gait]                    # passed to planner.Gait(**gait)
-    [controller_settings]     # passed to the controller's settings
-    [[pushes]]
-    force = [50.0, 75.0, 0.0] # [N], world frame
-    start = 3.1               # [s]
-    duration = 0.2            # [s]
-    link = "torso_link"       # optional, default: the robot's torso
-
-    [weights]
-    tuned = ["beta", "gamma"]
-    bounds = { beta = [0, 1000], gamma = [0, 1000] }
-    start = { beta = 1000, gamma = 1000 }
-    fixed = { alpha = 1 }
-    # Whole-body MPC weights and settings may be tuned (or fixed) too, by the field names
-    # of wbc.WholeBodyWeights and wbc.MPCSettings; they need bounds, ``log`` lists the
-    # tuned names explored on a log scale:
-    #   tuned = ["beta", "gamma", "wbc.torque", "mpc.iterations"]
-    #   bounds = { beta = [0, 1000], gamma = [0, 1000], "wbc.torque" = [1e-3, 1e-1],
-    #              "mpc.iterations" = [1, 3] }
-    #   log = ["wbc.torque"]
-
-    [objective]               # test and benchmark hook: "walk" (default) or "quadratic"
-    kind = "quadratic"
-    aggregate = "mean"        # the same as the top-level string form objective = "mean"
+The file format, with a complete example and every key, is in ``docs/scenario.md``.
 """
 
 from __future__ import annotations
@@ -63,13 +16,27 @@ import enum
 import json
 import math
 import re
-import tomllib
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
+
+import sim
 
 from ._disturbance import DisturbanceSpec
 from ._errors import TuneError
+from ._fields import (
+    _boolean,
+    _check_keys,
+    _enum,
+    _FieldError,
+    _integer,
+    _nonnegative,
+    _number,
+    _positive,
+    _string,
+    _table,
+    push_from_dict,
+    push_to_dict,
+)
 
 __all__ = [
     "AXES",
@@ -77,11 +44,9 @@ __all__ = [
     "ControllerKind",
     "ObjectiveKind",
     "ObjectiveSpec",
-    "PushSpec",
     "Scenario",
     "Simulator",
     "WeightSpace",
-    "load_scenario",
     "scenario_from_dict",
     "scenario_to_toml",
 ]
@@ -98,14 +63,15 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
 DEFAULT_START: dict[str, float] = {"alpha": 1.0, "beta": 1000.0, "gamma": 1000.0}
 #: Value of a weight neither tuned nor fixed: the velocity-tracking-only plan.
 DEFAULT_FIXED: dict[str, float] = {"alpha": 1.0, "beta": 0.0, "gamma": 0.0}
+#: λ of J (eq. 2), the fall penalty weight [(m/s)² s / m], and the height error it
+#: tolerates [m]: a scenario's defaults, and ``robustwalk walk``'s.
+DEFAULT_LAMBDA = 1000.0
+DEFAULT_FALL_THRESHOLD = 0.1  # [m]
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 
-class Simulator(enum.Enum):
-    """Which `sim` backend runs the episodes."""
-
-    PYBULLET = "pybullet"
-    MUJOCO = "mujoco"
+#: Which `sim` backend runs the episodes: `sim.BackendKind` itself, under tune's old name.
+Simulator = sim.BackendKind
 
 
 class ControllerKind(enum.Enum):
@@ -120,72 +86,6 @@ class ObjectiveKind(enum.Enum):
 
     WALK = "walk"
     QUADRATIC = "quadratic"
-
-
-class _FieldError(TuneError):
-    """A `TuneError` about one field; parsers prefix the path of the enclosing table."""
-
-    def __init__(self, path: str, message: str) -> None:
-        super().__init__(f"{path}: {message}")
-        self.path = path
-        self.message = message
-
-    def under(self, prefix: str) -> _FieldError:
-        if not self.path:
-            return _FieldError(prefix, self.message)
-        sep = "" if self.path.startswith("[") else "."
-        return _FieldError(f"{prefix}{sep}{self.path}", self.message)
-
-
-def _number(value: Any, path: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise _FieldError(path, f"expected a number, got {value!r}")
-    if not math.isfinite(value):
-        raise _FieldError(path, f"must be finite, got {value!r}")
-    return float(value)
-
-
-def _integer(value: Any, path: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise _FieldError(path, f"expected an integer, got {value!r}")
-    return int(value)
-
-
-def _string(value: Any, path: str) -> str:
-    if not isinstance(value, str):
-        raise _FieldError(path, f"expected a string, got {value!r}")
-    return value
-
-
-def _boolean(value: Any, path: str) -> bool:
-    if not isinstance(value, bool):
-        raise _FieldError(path, f"expected true or false, got {value!r}")
-    return value
-
-
-def _table(value: Any, path: str) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise _FieldError(path, f"expected a table, got {value!r}")
-    return value
-
-
-def _enum(cls: type[enum.Enum], value: Any, path: str) -> Any:
-    if isinstance(value, cls):
-        return value
-    valid = ", ".join(repr(m.value) for m in cls)
-    try:
-        return cls(value)
-    except ValueError:
-        raise _FieldError(path, f"unknown value {value!r}; valid: {valid}") from None
-
-
-def _check_keys(table: Mapping[str, Any], valid: Sequence[str], path: str) -> None:
-    for key in table:
-        if key not in valid:
-            close = difflib.get_close_matches(str(key), valid, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            where = f"{path}." if path else ""
-            raise _FieldError(f"{where}{key}", f"unknown key{hint}; valid keys: {', '.join(valid)}")
 
 
 def _check_controller_settings(kind: ControllerKind, settings: Mapping[str, Any]) -> None:
@@ -223,59 +123,6 @@ def _check_controller_settings(kind: ControllerKind, settings: Mapping[str, Any]
             "controller_settings.weights",
             f"expected a table of whole-body weights, got {weights!r}",
         )
-
-
-def _positive(value: float, path: str) -> float:
-    if not value > 0:
-        raise _FieldError(path, f"must be > 0, got {value:g}")
-    return value
-
-
-def _nonnegative(value: float, path: str) -> float:
-    if not value >= 0:
-        raise _FieldError(path, f"must be >= 0, got {value:g}")
-    return value
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class PushSpec:
-    """One external push on the robot.
-
-    Attributes:
-        force: force vector in the world frame, shape (3,). [N]
-        start: time the push begins. [s]
-        duration: how long it lasts. [s]
-        link: the link pushed (at its origin); None = the robot's torso.
-    """
-
-    force: tuple[float, float, float]  # [N], world frame
-    start: float  # [s]
-    duration: float  # [s]
-    link: str | None = None
-
-    def __post_init__(self) -> None:
-        force = self.force
-        if isinstance(force, str) or not isinstance(force, Sequence) or len(force) != 3:
-            raise _FieldError("force", f"expected 3 numbers [fx, fy, fz], got {force!r}")
-        object.__setattr__(
-            self, "force", tuple(_number(f, f"force[{i}]") for i, f in enumerate(force))
-        )
-        _nonnegative(_number(self.start, "start"), "start")
-        _positive(_number(self.duration, "duration"), "duration")
-        object.__setattr__(self, "start", float(self.start))
-        object.__setattr__(self, "duration", float(self.duration))
-        if self.link is not None:
-            _string(self.link, "link")
-
-    def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {
-            "force": list(self.force),
-            "start": self.start,
-            "duration": self.duration,
-        }
-        if self.link is not None:
-            d["link"] = self.link
-        return d
 
 
 def _weight_names() -> tuple[str, ...]:
@@ -649,7 +496,7 @@ class Scenario:
     robot: str = "g1"
     gait: dict[str, Any] = dataclasses.field(default_factory=dict)
     duration: float  # [s]
-    pushes: tuple[PushSpec, ...] = ()
+    pushes: tuple[Any, ...] = ()  # sim.Push
     friction: float = 1.0
     backend: Simulator = Simulator.PYBULLET
     controller: ControllerKind = ControllerKind.MPC
@@ -658,8 +505,8 @@ class Scenario:
     weights: WeightSpace = dataclasses.field(
         default_factory=lambda: WeightSpace(tuned=("beta", "gamma"), fixed={"alpha": 1.0})
     )
-    lambda_: float = 1000.0
-    fall_threshold: float = 0.1  # [m]
+    lambda_: float = DEFAULT_LAMBDA
+    fall_threshold: float = DEFAULT_FALL_THRESHOLD  # [m]
     seed: int = 0
     calls: int = 30
     initial_points: int = 10
@@ -683,8 +530,8 @@ class Scenario:
         if isinstance(pushes, str | Mapping) or not isinstance(pushes, Sequence):
             raise _FieldError("pushes", f"expected a list of pushes, got {pushes!r}")
         for i, p in enumerate(pushes):
-            if not isinstance(p, PushSpec):
-                raise _FieldError(f"pushes[{i}]", f"expected a PushSpec, got {p!r}")
+            if not isinstance(p, sim.Push):
+                raise _FieldError(f"pushes[{i}]", f"expected a sim.Push, got {p!r}")
             if p.start >= self.duration:
                 raise _FieldError(
                     f"pushes[{i}].start",
@@ -808,7 +655,7 @@ class Scenario:
             "timeout": self.timeout,
             "gait": dict(self.gait),
             "controller_settings": dict(self.controller_settings),
-            "pushes": [p.to_dict() for p in self.pushes],
+            "pushes": [push_to_dict(p) for p in self.pushes],
             "weights": self.weights.to_dict(),
             "objective": self.objective.to_dict(),
         }
@@ -879,19 +726,7 @@ def _from_dict(data: Mapping[str, Any]) -> Scenario:
         raw = data["pushes"]
         if isinstance(raw, str | Mapping) or not isinstance(raw, Sequence):
             raise _FieldError("pushes", f"expected an array of tables [[pushes]], got {raw!r}")
-        pushes = []
-        for i, p in enumerate(raw):
-            try:
-                if not isinstance(p, Mapping):
-                    raise _FieldError("", f"expected a table, got {p!r}")
-                _check_keys(p, ("force", "start", "duration", "link"), "")
-                for k in ("force", "start", "duration"):
-                    if k not in p:
-                        raise _FieldError(k, "missing")
-                pushes.append(PushSpec(**p))
-            except _FieldError as e:
-                raise e.under(f"pushes[{i}]") from None
-        kwargs["pushes"] = tuple(pushes)
+        kwargs["pushes"] = tuple(push_from_dict(p, f"pushes[{i}]") for i, p in enumerate(raw))
     if "weights" in data:
         w = _table(data["weights"], "weights")
         _check_keys(w, ("tuned", "bounds", "start", "fixed", "log"), "weights")
@@ -931,35 +766,6 @@ def _dotted(value: Any, path: str) -> dict[str, Any]:
         else:
             out[key] = v
     return out
-
-
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A preset by name (see `tune.PRESETS`) or a scenario TOML file.
-
-    Raises:
-        TuneError: unknown preset and no such file (the message lists the presets), a file
-            that is not valid TOML, or a bad field.
-    """
-    from ._presets import PRESETS
-
-    key = str(name_or_path)
-    if key in PRESETS:
-        return PRESETS[key]
-    path = Path(name_or_path)
-    if not path.is_file():
-        close = difflib.get_close_matches(key, list(PRESETS), n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise TuneError(
-            f"unknown scenario {key!r}{hint}: neither a preset nor a file; "
-            f"presets: {', '.join(PRESETS)}"
-        )
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise TuneError(f"{path}: not valid TOML: {e}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise TuneError(f"{path}: cannot read: {e}") from None
-    return scenario_from_dict(data, source=str(path))
 
 
 def _toml_key(key: str) -> str:

@@ -6,16 +6,16 @@ import contextlib
 import json
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from ._errors import TuneError
-from ._scenario import ControllerKind, PushSpec, Simulator
+from ._scenario import ControllerKind, Simulator
 
-__all__ = ["EvaluationTimeout", "WalkResult", "episode_arrays", "mpc_available", "run_walk"]
+__all__ = ["EvaluationTimeout", "WalkResult", "episode_arrays", "run_walk"]
 
 _log = logging.getLogger(__name__)
 
@@ -25,19 +25,25 @@ class EvaluationTimeout(TuneError):
 
 
 class WalkResult(NamedTuple):
-    """What `run_walk` returns: the plan and the episode log."""
+    """What `run_walk` returns: the plan, the controller that tracked it and the episode.
+
+    Attributes:
+        plan: the `planner.Plan` the controller tracked (the offline plan with ``replan``).
+        episode: the `sim.Episode` log (its ``sim_wall_s`` is the simulator's wall time).
+        controller: the tracking controller itself (`wbc.MPC`, or `sim.PDController`),
+            without the wrappers `run_walk` put around it (time-out, sensor noise).
+        replanning: the `tune._replan.Replanning` of a walk that re-planned online, else None.
+    """
 
     plan: Any
     episode: Any
+    controller: Any = None
+    replanning: Any = None
 
-
-def mpc_available() -> bool:
-    """True once the walking controller `wbc.MPC` exists."""
-    try:
-        import wbc
-    except ImportError:
-        return False
-    return hasattr(wbc, "MPC")
+    @property
+    def stats(self) -> Any:
+        """The MPC's `wbc.MPCStats` (re-solves, failures, solver time); None for PD."""
+        return getattr(self.controller, "stats", None)
 
 
 class _Deadline:
@@ -68,7 +74,9 @@ class _Deadline:
         return self.inner(t, q, v)
 
 
-def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Mapping[str, Any]) -> Any:
+def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Any) -> Any:
+    """The controller of ``kind`` on ``plan``; ``settings`` is a `wbc.MPCSettings` or the
+    keyword arguments of one (a ``weights`` table overrides the robot's default weights)."""
     if kind is ControllerKind.PD:
         import sim
 
@@ -79,41 +87,19 @@ def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Mapping[s
         return sim.PDController(robot)
     import wbc
 
-    mpc = getattr(wbc, "MPC", None)
-    if mpc is None:
-        raise TuneError(
-            "the walking controller wbc.MPC is not available in this build; "
-            "use controller = 'pd' (stand still) for now"
-        )
-    settings_cls = getattr(wbc, "MPCSettings", None)
-    if settings_cls is not None:
-        weights = settings.get("weights")
-        if isinstance(weights, Mapping):  # a TOML table: overrides of the robot's defaults
-            import dataclasses
+    if isinstance(settings, wbc.MPCSettings):
+        return wbc.MPC(robot, plan, settings)
+    settings = dict(settings or {})
+    weights = settings.get("weights")
+    if isinstance(weights, Mapping):  # a TOML table: overrides of the robot's defaults
+        import dataclasses
 
-            settings = {
-                **settings,
-                "weights": dataclasses.replace(wbc.default_weights(robot), **weights),
-            }
-        try:
-            cfg = settings_cls(**settings)
-        except TypeError as e:
-            raise TuneError(f"controller_settings: {e}") from e
-        return mpc(robot, plan, cfg)
-    if settings:
-        raise TuneError("controller_settings given, but wbc has no MPCSettings")
-    return mpc(robot, plan)
-
-
-def _sim_pushes(pushes: Sequence[Any]) -> list[Any]:
-    import sim
-
-    out = []
-    for p in pushes:
-        if isinstance(p, PushSpec):
-            p = sim.Push(force=p.force, start=p.start, duration=p.duration, link=p.link)
-        out.append(p)
-    return out
+        settings["weights"] = dataclasses.replace(wbc.default_weights(robot), **weights)
+    try:
+        cfg = wbc.MPCSettings(**settings)
+    except TypeError as e:
+        raise TuneError(f"controller_settings: {e}") from e
+    return wbc.MPC(robot, plan, cfg)
 
 
 def run_walk(
@@ -128,26 +114,31 @@ def run_walk(
     mu_max: float = 0.4,
     seed: int = 0,
     controller: ControllerKind | str = ControllerKind.MPC,
-    controller_settings: Mapping[str, Any] | None = None,
+    controller_settings: Any = None,
     timeout: float | None = None,
     out: str | Path | None = None,
     replan: Any = None,
     disturbance: Any = None,
+    progress: Callable[[float, float], None] | None = None,
 ) -> WalkResult:
     """Plan a walk with ``weights``, close the loop with the controller, simulate it.
+
+    The one composition of the closed loop: the objective, ``robustwalk walk``, ``bench
+    mpc`` and ``reproduce`` all run their episodes through it.
 
     Args:
         robot: a `robots.Robot` or a `robots.load` name.
         gait: the `planner.Gait`.
         weights: the `planner.Weights` (α, β, γ per axis).
         duration: simulated time [s]; the gait's duration if None.
-        pushes: `PushSpec` or `sim.Push` items.
+        pushes: `sim.Push` items.
         friction: ground friction coefficient in the simulator.
         backend: the simulator.
         mu_max: the friction coefficient the planner assumes.
         seed: the episode seed.
         controller: the walking MPC (`wbc.MPC`) or PD standing still.
-        controller_settings: keyword arguments of the controller's settings.
+        controller_settings: the MPC's `wbc.MPCSettings`, or keyword arguments of one;
+            None: the defaults.
         timeout: wall-time budget of the episode; past it `EvaluationTimeout` is raised. [s]
         out: if given, a directory to write ``plan.json``, ``episode.npz`` and
             ``summary.json`` into.
@@ -157,14 +148,15 @@ def run_walk(
             CoM, unknown to the planner and the controller) the simulator gets and whose
             sensor noise the controller reads through; its pushes and friction are not
             used here (pass them as ``pushes`` and ``friction``). None: no such error.
+        progress: ``progress(t, duration)``, called about a hundred times.
 
     Returns:
-        (plan, episode).
+        The plan, the controller and the episode (`WalkResult`).
 
     Raises:
         planner.PlannerError: the weights give an infeasible plan.
         EvaluationTimeout: the episode ran out of wall time.
-        TuneError: the controller is not available or its settings are wrong.
+        TuneError: the controller's settings are wrong.
     """
     import planner
     import robots
@@ -175,13 +167,18 @@ def run_walk(
     kind = ControllerKind(controller) if isinstance(controller, str) else controller
     simulator = Simulator(backend) if isinstance(backend, str) else backend
     plan = planner.plan(robot, gait, weights, mu_max=mu_max)
-    ctrl = _controller(kind, robot, plan, dict(controller_settings or {}))
+    tracker = _controller(kind, robot, plan, controller_settings)
+    ctrl = replanning = None
     if replan is not None:
         if kind is not ControllerKind.MPC:
             raise TuneError("replan needs the walking MPC (controller = 'mpc')")
         from ._replan import make_replanning
 
-        ctrl = make_replanning(robot, gait, weights, plan, ctrl, replan, mu_max=mu_max)
+        ctrl = replanning = make_replanning(
+            robot, gait, weights, plan, tracker, replan, mu_max=mu_max
+        )
+    else:
+        ctrl = tracker
     sim_robot = contextlib.nullcontext(robot)
     if disturbance is not None:
         from ._model_error import NoisySensor, perturbed_robot
@@ -208,9 +205,10 @@ def run_walk(
             b,
             ctrl,
             duration=float(gait.duration if duration is None else duration),
-            pushes=_sim_pushes(pushes),
+            pushes=tuple(pushes),
             friction=friction,
             seed=seed,
+            progress=progress,
         )
     if out is not None:
         out = Path(out)
@@ -218,10 +216,10 @@ def run_walk(
         (out / "plan.json").write_text(plan.to_json())
         episode.save(out / "episode.npz")
         (out / "summary.json").write_text(json.dumps(episode.summary(), indent=2))
-    return WalkResult(plan, episode)
+    return WalkResult(plan, episode, tracker, replanning)
 
 
-def episode_arrays(episode: Any, robot_name: str | None = None) -> dict[str, np.ndarray]:
+def episode_arrays(episode: Any) -> dict[str, np.ndarray]:
     """The arrays of a `sim.Episode` the objective and the reports use.
 
     Returns:

@@ -1,9 +1,10 @@
-"""The ``robustwalk`` command line.
+"""The ``robustwalk`` command line and the benchmarks, on top of `tune`'s tuning method.
 
-Each subcommand lives in its own module ``tune/_cmd_<name>.py`` exposing
+Each subcommand lives in its own module ``tune/cli/_cmd_<name>.py`` exposing
 ``register(subparsers)`` that adds its parser and sets ``func`` (called with the parsed
 arguments, returning an exit code). Benchmarks are ``robustwalk bench NAME`` with
-``tune/_bench_<name>.py`` exposing ``run(args) -> dict`` and ``add_arguments(parser)``.
+``tune/cli/_bench_<name>.py`` exposing ``run(args) -> dict`` and ``add_arguments(parser)``.
+The options several commands share are parsed in ``tune/cli/_args.py``.
 
 User errors (bad values, missing files, infeasible requests) print one line to stderr
 and exit with code 2; nothing is written in that case.
@@ -32,31 +33,22 @@ class CLIError(Exception):
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """Every package's exception root: these are the user's to fix, not tracebacks."""
-    errors: list[type[BaseException]] = [CLIError]
-    for module, name in (
-        ("robots", "RobotError"),
-        ("planner", "PlannerError"),
-        ("wbc", "WBCError"),
-        ("sim", "SimError"),
-        ("tune", "TuneError"),
-    ):
-        try:
-            errors.append(getattr(importlib.import_module(module), name))
-        except (ImportError, AttributeError):
-            pass
-    return tuple(errors)
+    import planner
+    import robots
+    import sim
+    import wbc
+
+    from .._errors import TuneError
+
+    return (CLIError, robots.RobotError, planner.PlannerError, wbc.WBCError, sim.SimError,
+            TuneError)
 
 
 def _bench_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="run a benchmark and print its figures")
     bench_sub = p.add_subparsers(dest="bench", metavar="NAME", required=True)
     for name in BENCHES:
-        try:
-            module = importlib.import_module(f"tune._bench_{name}")
-        except ModuleNotFoundError as e:
-            if e.name != f"tune._bench_{name}":
-                raise
-            continue
+        module = importlib.import_module(f"{__name__}._bench_{name}")
         bp = bench_sub.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0])
         bp.add_argument("--json", action="store_true", help="print one JSON object")
         module.add_arguments(bp)
@@ -93,13 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "bench":
             _bench_command(sub)
             continue
-        try:
-            module = importlib.import_module(f"tune._cmd_{name}")
-        except ModuleNotFoundError as e:
-            if e.name != f"tune._cmd_{name}":
-                raise
-            continue
-        module.register(sub)
+        importlib.import_module(f"{__name__}._cmd_{name}").register(sub)
     return parser
 
 
@@ -119,6 +105,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("robustwalk: interrupted", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -40,7 +40,7 @@ def _require_osqp() -> None:
     """
     import importlib.util
 
-    from ._errors import TuneError
+    from .._errors import TuneError
 
     missing = [m for m in ("qpsolvers", "osqp") if importlib.util.find_spec(m) is None]
     if missing:
@@ -196,9 +196,11 @@ def _receding(robot, weights, velocity: float, duration: float, *, seed: int = 0
 
     import planner
 
-    t_start = min(2.0, duration / 5)
+    from ._args import default_walk_window
+
+    t_start, t_stop = default_walk_window(duration)
     gait = planner.Gait(velocity=velocity, duration=duration, t_start_walk=t_start,
-                        t_stop_walk=duration - t_start)
+                        t_stop_walk=t_stop)
     t0 = time.perf_counter()
     problem = planner.build_problem(robot, gait, weights)
     x, info = planner.solve_proxqp(problem.qp)

@@ -29,11 +29,15 @@ def _check(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> dict:
     """For each backend: median wall time of one ``step`` while standing under PD [µs],
-    median state read-out [µs], and the real-time factor (wall s per simulated s) of a
-    standing PD episode with state read-out, contact wrenches and full logging."""
+    median state read-out [µs], and the wall seconds per simulated second
+    (``*_wall_per_sim_s``) and real-time factor (``*_realtime_factor``, simulated s per
+    wall s) of a standing PD episode with state read-out, contact wrenches and full
+    logging; ``*_dt`` is the backend's time step [s]. ``*_rtf`` and
+    ``rtf_ratio_pybullet_over_mujoco`` are deprecated names of the wall-per-simulated-second
+    figures."""
     _check(args)
     robot = robots.load(args.robot)
-    out: dict = {"robot": robot.name, "dt": 1e-3, "episode_s": args.duration}
+    out: dict = {"robot": robot.name, "episode_s": args.duration}
     for kind in sim.BackendKind:
         name = kind.value
         with sim.make_backend(kind, robot) as backend:
@@ -55,10 +59,17 @@ def run(args: argparse.Namespace) -> dict:
                 ep = sim.run_episode(backend, sim.PDController(robot), duration=args.duration)
                 rtfs.append(ep.wall_s / ep.duration)
                 fell = fell or ep.fell
+        wall_per_sim = statistics.median(rtfs)
+        out[f"{name}_dt"] = backend.dt
         out[f"{name}_step_us"] = 1e6 * statistics.median(step_s)
         out[f"{name}_state_us"] = 1e6 * statistics.median(state_s)
-        out[f"{name}_rtf"] = statistics.median(rtfs)
-        out[f"{name}_episode_loop_us"] = 1e6 * out[f"{name}_rtf"] * backend.dt
+        out[f"{name}_wall_per_sim_s"] = wall_per_sim
+        out[f"{name}_realtime_factor"] = 1.0 / wall_per_sim
+        out[f"{name}_rtf"] = wall_per_sim  # deprecated: the same as *_wall_per_sim_s
+        out[f"{name}_episode_loop_us"] = 1e6 * wall_per_sim * backend.dt
         out[f"{name}_fell"] = fell
-    out["rtf_ratio_pybullet_over_mujoco"] = out["pybullet_rtf"] / out["mujoco_rtf"]
+    out["wall_ratio_pybullet_over_mujoco"] = (
+        out["pybullet_wall_per_sim_s"] / out["mujoco_wall_per_sim_s"]
+    )
+    out["rtf_ratio_pybullet_over_mujoco"] = out["wall_ratio_pybullet_over_mujoco"]  # deprecated
     return out

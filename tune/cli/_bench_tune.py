@@ -34,9 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from ._errors import TuneError
-    from ._optimize import optimize
-    from ._scenario import ObjectiveSpec, load_scenario
+    from .._errors import TuneError
+    from .._optimize import optimize
+    from .._presets import load_scenario
+    from .._scenario import ObjectiveSpec
 
     if args.calls < 2:
         raise TuneError(f"--calls must be >= 2, got {args.calls}")

@@ -8,9 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ._cmd_report import format_weights
-from ._cmd_tune import _positive_int as positive_int
-from ._errors import TuneError
+from .._errors import TuneError
+from ._args import format_weights, parse_robot, parse_simulator, positive_int
 
 
 def cvar_level(text: str) -> float:
@@ -87,7 +86,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def weights_from_args(args: argparse.Namespace, scenario: Any) -> dict[str, float]:
     """The weight point {tuned name: value} the arguments give, checked against the space."""
-    from ._optimize import load_run
+    from .._optimize import load_run
 
     tuned = scenario.weights.tuned
     point: dict[str, float] = {}
@@ -157,9 +156,8 @@ def format_summary(e) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ._cmd_walk import parse_robot, parse_simulator
-    from ._evaluate import evaluate_weights
-    from ._scenario import load_scenario
+    from .._evaluate import evaluate_weights
+    from .._presets import load_scenario
 
     scenario = load_scenario(args.scenario)
     if args.sim is not None:

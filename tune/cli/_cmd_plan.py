@@ -4,113 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
-
-def add_weight_arguments(
-    p: argparse.ArgumentParser, *, alpha: float = 1.0, beta: float = 0.0, gamma: float = 0.0
-) -> None:
-    """``--alpha/--beta/--gamma`` (both axes) and their ``-x``/``-y`` overrides."""
-    for name, default in (("alpha", alpha), ("beta", beta), ("gamma", gamma)):
-        p.add_argument(
-            f"--{name}",
-            type=float,
-            default=default,
-            help=f"{name} on both axes (default {default:g})",
-        )
-        for axis in ("x", "y"):
-            p.add_argument(
-                f"--{name}-{axis}",
-                type=float,
-                default=None,
-                help=f"{name} along {axis} (overrides --{name})",
-            )
-
-
-def weights_from_args(args: argparse.Namespace):
-    """The `planner.Weights` of the arguments added by `add_weight_arguments`."""
-    import planner
-
-    def pair(name: str) -> tuple[float, float]:
-        whole = getattr(args, name)
-        return tuple(
-            whole if getattr(args, f"{name}_{a}") is None else getattr(args, f"{name}_{a}")
-            for a in ("x", "y")
-        )
-
-    return planner.Weights(alpha=pair("alpha"), beta=pair("beta"), gamma=pair("gamma"))
-
-
-def add_cadence_arguments(p: argparse.ArgumentParser) -> None:
-    """``--step-duration`` and ``--double-support`` (the gait's cadence)."""
-    p.add_argument("--step-duration", type=float, default=None, metavar="S",
-                   help="single-support time of a step [s] (default: planner.Gait's, 0.4)")
-    p.add_argument("--double-support", type=float, default=None, metavar="S",
-                   help="double-support time between steps [s] (default: planner.Gait's, 0.1)")
-    p.add_argument("--lift-height", type=float, default=None, metavar="M",
-                   help="swing-foot apex above the ground [m] (default: planner.Gait's, 0.05)")
-
-
-def _knot(step_duration: float, double_support: float) -> float:
-    """The planner sample time: the largest of 0.1 / 0.05 / 0.025 / 0.01 s that divides
-    both durations.
-
-    Raises:
-        TuneError: no such sample time (a duration not a multiple of 0.01 s, or <= 0).
-    """
-    from ._errors import TuneError
-
-    for name, d in (("--step-duration", step_duration), ("--double-support", double_support)):
-        if not d > 0:
-            raise TuneError(f"bad {name} {d:g}: must be > 0 s")
-    for dt in (0.1, 0.05, 0.025, 0.01):
-        if all(abs(d / dt - round(d / dt)) < 1e-6 for d in (step_duration, double_support)):
-            return dt
-    raise TuneError(
-        f"bad --step-duration {step_duration:g} / --double-support {double_support:g}: "
-        "both must be whole multiples of 0.01 s (the planner's sample time divides them)"
-    )
-
-
-def gait_from_args(args: argparse.Namespace):
-    """The paper's `planner.Gait` from ``velocity``, ``duration``, ``t_start``, ``t_stop``:
-    walking starts at min(2, duration / 5) s and stops as long before the end by default.
-    ``step_duration`` / ``double_support`` (if given) set the cadence; the planner's
-    sample time becomes the largest of 0.1 / 0.05 / 0.025 / 0.01 s that divides them."""
-    import planner
-
-    from ._errors import TuneError
-
-    duration = args.duration
-    t_start = args.t_start if args.t_start is not None else min(2.0, duration / 5)
-    if args.t_start is not None and not 0 <= t_start < duration:
-        raise TuneError(f"bad --t-start {t_start:g}: the walk must start in [0, --duration "
-                        f"{duration:g}) s")
-    t_stop = args.t_stop if args.t_stop is not None else duration - t_start
-    if args.t_stop is not None and not t_start <= t_stop <= duration:
-        raise TuneError(f"bad --t-stop {t_stop:g}: the walk must stop between its start "
-                        f"{t_start:g} s and --duration {duration:g} s")
-    cadence = {
-        name: getattr(args, name)
-        for name in ("step_duration", "double_support")
-        if getattr(args, name, None) is not None
-    }
-    if cadence:
-        defaults = planner.Gait()
-        cadence["dt"] = _knot(
-            cadence.get("step_duration", defaults.step_duration),
-            cadence.get("double_support", defaults.double_support),
-        )
-    lift = getattr(args, "lift_height", None)
-    if lift is not None:
-        if not (math.isfinite(lift) and lift > 0):
-            raise TuneError(f"bad --lift-height {lift:g}: must be > 0 m")
-        cadence["lift_height"] = lift
-    return planner.Gait(
-        velocity=args.velocity, duration=duration, t_start_walk=t_start, t_stop_walk=t_stop,
-        velocity_ramp=getattr(args, "velocity_ramp", 0.0), **cadence,
-    )
+from ._args import (
+    DEFAULT_VELOCITY,
+    add_cadence_arguments,
+    add_weight_arguments,
+    gait_from_args,
+    weights_from_args,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -124,7 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "com_velocity.png and rcof.png.",
     )
     p.add_argument("--robot", choices=sorted(robots.ROBOTS), default="g1", help="robot")
-    p.add_argument("--velocity", type=float, default=1.0, help="v_des [m/s] (default 1.0)")
+    p.add_argument("--velocity", type=float, default=DEFAULT_VELOCITY,
+                   help=f"v_des [m/s] (default {DEFAULT_VELOCITY:g}, as walk)")
     add_weight_arguments(p)
     p.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit (0.4)")
     p.add_argument("--duration", type=float, default=10.0, help="walk duration [s] (10)")

@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ._args import format_weights
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -21,7 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ._report import write_report
+    from .._report import write_report
 
     summary = write_report(args.dir, replay=not args.no_replay)
     if args.json:
@@ -29,11 +31,6 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(format_summary(summary))
     return 0
-
-
-def format_weights(weights: dict) -> str:
-    """``"beta = 70, gamma = 30"``: a weight vector as the commands print it."""
-    return ", ".join(f"{k} = {v:.4g}" for k, v in weights.items())
 
 
 def format_summary(summary: dict) -> str:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._cmd_tune import _positive_int, _seed
+from ._args import positive_int, seed_int
 
 
 def _scenarios(text: str) -> tuple[int, ...]:
@@ -34,7 +34,7 @@ def _positive_float(text: str) -> float:
 def register(subparsers: argparse._SubParsersAction) -> None:
     import robots
 
-    from ._scenario import Simulator
+    from .._scenario import Simulator
 
     p = subparsers.add_parser(
         "reproduce",
@@ -66,7 +66,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, required=True, help="the reproduction directory")
     p.add_argument(
-        "--workers", type=_positive_int, default=1, help="parallel evaluations (default 1)"
+        "--workers", type=positive_int, default=1, help="parallel evaluations (default 1)"
     )
     p.add_argument(
         "--dask",
@@ -85,7 +85,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--calls",
-        type=_positive_int,
+        type=positive_int,
         help="BO calls per case instead of the paper's budgets (39, 21, 75, 25)",
     )
     p.add_argument(
@@ -95,7 +95,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="shorten every episode to S seconds (pushes after it are dropped; labelled "
         "in the report). For tests and first looks.",
     )
-    p.add_argument("--seed", type=_seed, default=0, help="seed of every sub-run (default 0)")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of every sub-run (default 0)")
     p.set_defaults(func=run)
 
 
@@ -144,8 +144,8 @@ def _clock(seconds: float) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ._reproduce import PAPER_VELOCITY, ReproduceSettings, reproduce
-    from ._reproduce_report import dumps, write_reproduction_report
+    from .._reproduce import PAPER_VELOCITY, ReproduceSettings, reproduce
+    from .._reproduce_report import dumps, write_reproduction_report
 
     settings = ReproduceSettings(
         robot=args.robot,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from ._presets import PRESETS
-from ._scenario import load_scenario, scenario_to_toml
+from .._presets import PRESETS, load_scenario
+from .._scenario import scenario_to_toml
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

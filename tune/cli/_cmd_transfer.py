@@ -6,8 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ._args import format_weights
 from ._cmd_evaluate import add_pool_arguments, format_summary, progress_bar
-from ._cmd_report import format_weights
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -35,8 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ._evaluate import default_targets, resolve_target, transfer
-    from ._optimize import load_run
+    from .._evaluate import default_targets, resolve_target, transfer
+    from .._optimize import load_run
 
     loaded = load_run(args.run_dir)
     base = loaded.scenario.replace(seed=loaded.seed)

@@ -8,32 +8,12 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from ._cmd_report import format_weights
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+from ._args import format_weights, positive_int, seed_int
 
 
 def _objective(text: str) -> str:
-    from ._errors import TuneError
-    from ._risk import Aggregate
+    from .._errors import TuneError
+    from .._risk import Aggregate
 
     try:
         return str(Aggregate.parse(text))
@@ -63,9 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "DIR/run.sqlite; a killed run continues with --resume.",
     )
     p.add_argument("scenario", metavar="SCENARIO", help="a preset name or a scenario TOML file")
-    p.add_argument("--calls", type=_positive_int, help="evaluations in all (default: scenario's)")
+    p.add_argument("--calls", type=positive_int, help="evaluations in all (default: scenario's)")
     p.add_argument(
-        "--workers", type=_positive_int, default=1, help="parallel evaluations (default 1)"
+        "--workers", type=positive_int, default=1, help="parallel evaluations (default 1)"
     )
     p.add_argument("--out", type=Path, required=True, help="the run directory")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
@@ -76,10 +56,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--initial-points",
-        type=_positive_int,
+        type=positive_int,
         help="evaluations before the GP model is used (default: scenario's)",
     )
-    p.add_argument("--seed", type=_seed, help="run seed (default: scenario's)")
+    p.add_argument("--seed", type=seed_int, help="run seed (default: scenario's)")
     p.add_argument(
         "--objective",
         type=_objective,
@@ -88,7 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(default: scenario's)",
     )
     p.add_argument(
-        "--episodes", type=_positive_int, metavar="K", help="episodes per evaluation"
+        "--episodes", type=positive_int, metavar="K", help="episodes per evaluation"
     )
     p.add_argument(
         "--safe",
@@ -104,8 +84,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ._optimize import load_run, optimize
-    from ._scenario import load_scenario
+    from .._optimize import load_run, optimize
+    from .._presets import load_scenario
 
     scenario = load_scenario(args.scenario)
     overrides = {}
@@ -176,8 +156,8 @@ def run(args: argparse.Namespace) -> int:
     safe = "" if safe_p is None else f", safe exploration P < {safe_p:g}"
     print(f"falls during tuning: {fell} of {episodes} episodes{safe}")
     if not args.no_report:
+        from .._report import write_report
         from ._cmd_report import format_summary
-        from ._report import write_report
 
         summary = write_report(result.run_dir, replay=not args.no_replay)
         print(format_summary(summary).splitlines()[-1])

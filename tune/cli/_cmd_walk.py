@@ -5,135 +5,27 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import sys
 from pathlib import Path
 from typing import Any
 
-from ._errors import TuneError
-from ._scenario import Scenario, Simulator
-
-#: ``FX,FY,FZ@START:DURATION`` (N, s).
-_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-_PUSH = re.compile(
-    rf"^\s*({_NUMBER}),({_NUMBER}),({_NUMBER})@({_NUMBER}):({_NUMBER})\s*$"
+from .._errors import TuneError
+from ._args import (
+    DEFAULT_VELOCITY,
+    add_cadence_arguments,
+    add_mpc_arguments,
+    add_weight_arguments,
+    gait_from_args,
+    mpc_settings_from_args,
+    parse_push,
+    parse_robot,
+    parse_simulator,
+    replan_settings_from_args,
+    weights_from_args,
 )
-_PUSH_FORM = "FX,FY,FZ@START:DURATION (N on the torso, s), e.g. 0,60,0@4.9:0.2"
-
-#: λ and the height threshold of J (eq. 2): the scenario defaults, so that `cost`
-#: matches what `robustwalk tune` would score.
-_LAMBDA = Scenario.__dataclass_fields__["lambda_"].default
-_THRESHOLD = Scenario.__dataclass_fields__["fall_threshold"].default
-
-
-def parse_push(text: str) -> Any:
-    """A ``--push`` value as a `sim.Push` on the robot's torso.
-
-    Raises:
-        TuneError: not of the form `_PUSH_FORM`, a negative start or a duration <= 0.
-    """
-    import sim
-
-    m = _PUSH.match(text)
-    if m is None:
-        raise TuneError(f"bad --push {text!r}: expected {_PUSH_FORM}")
-    fx, fy, fz, start, duration = (float(g) for g in m.groups())
-    if start < 0 or duration <= 0:
-        raise TuneError(f"bad --push {text!r}: START must be >= 0 and DURATION > 0 s")
-    return sim.Push(force=(fx, fy, fz), start=start, duration=duration)
-
-
-def parse_robot(name: str) -> Any:
-    """The built-in robot ``name``, or a `TuneError` listing the valid names."""
-    import robots
-
-    if name not in robots.ROBOTS:
-        raise TuneError(f"unknown --robot {name!r}; valid: {', '.join(sorted(robots.ROBOTS))}")
-    return robots.load(name)
-
-
-def parse_simulator(name: str) -> Simulator:
-    """The `Simulator` named ``name``, or a `TuneError` listing the valid names."""
-    try:
-        return Simulator(name)
-    except ValueError:
-        valid = ", ".join(s.value for s in Simulator)
-        raise TuneError(f"unknown --sim {name!r}; valid: {valid}") from None
-
-
-def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
-    """The MPC options shared by ``walk`` and ``bench mpc``."""
-    p.add_argument("--iterations", type=int, default=None, metavar="N",
-                   help="iLQG iterations per 20 ms re-solve (default: wbc.MPCSettings, 1; "
-                   "2 survives more pushes at about 1.6x the wall time)")
-    p.add_argument("--multiple-shooting", action="store_true",
-                   help="warm-start each re-solve from the previous prediction's states as "
-                   "shooting nodes (FDDP; no diverged re-solves; use with --iterations 3)")
-    p.add_argument("--contact-constraints", default=None,
-                   choices=("penalty", "augmented_lagrangian"),
-                   help="how the prediction keeps its contact wrenches in the sole's CoP "
-                   "box and friction pyramid (default: wbc.MPCSettings, penalty)")
-    p.add_argument("--joint-limits", type=float, default=None, metavar="W",
-                   help="weight (penalty ρ) of the joint position limits in the prediction "
-                   "(default 0: off; 1e4 with --contact-constraints augmented_lagrangian)")
-
-
-def mpc_settings_from_args(args: argparse.Namespace, robot: Any = None) -> Any:
-    """`wbc.MPCSettings` from the ``add_mpc_arguments`` options (None: the defaults).
-
-    ``robot`` sizes the default whole-body weights when ``--joint-limits`` changes them.
-
-    Raises:
-        TuneError: ``--iterations`` below 1, ``--joint-limits`` negative or not finite.
-    """
-    shooting = bool(getattr(args, "multiple_shooting", False))
-    constraints = getattr(args, "contact_constraints", None)
-    limits = getattr(args, "joint_limits", None)
-    if args.iterations is None and not shooting and constraints is None and limits is None:
-        return None
-    if args.iterations is not None and args.iterations < 1:
-        raise TuneError(f"bad --iterations {args.iterations}: must be an integer >= 1")
-    if limits is not None and not (math.isfinite(limits) and limits >= 0):
-        raise TuneError(f"bad --joint-limits {limits:g}: must be a finite weight >= 0")
-    import dataclasses
-
-    import wbc
-
-    extra = {} if args.iterations is None else {"iterations": args.iterations}
-    if constraints is not None:
-        extra["contact_constraints"] = constraints
-    if limits is not None:
-        base = wbc.default_weights(robot) if robot is not None else wbc.MPC_WEIGHTS
-        extra["weights"] = dataclasses.replace(base, joint_limits=float(limits))
-    return wbc.MPCSettings(multiple_shooting=shooting, **extra)
-
-
-def replan_settings_from_args(args: argparse.Namespace) -> Any:
-    """`planner.RecedingSettings` from ``--replan`` / ``--replan-period`` (None: no re-plan).
-
-    Raises:
-        TuneError: ``--replan-period`` without ``--replan``, or not > 0.
-    """
-    period = getattr(args, "replan_period", None)
-    if not getattr(args, "replan", False):
-        if period is not None:
-            raise TuneError("--replan-period needs --replan")
-        return None
-    import planner
-
-    if period is None:
-        return planner.RecedingSettings()
-    if not (math.isfinite(period) and period > 0):
-        raise TuneError(
-            f"bad --replan-period {period:g}: must be > 0 s, a multiple of the planner knot "
-            "(e.g. 0.1 or 0.5)"
-        )
-    return planner.RecedingSettings(period=period)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from ._cmd_plan import add_cadence_arguments, add_weight_arguments
-
     p = subparsers.add_parser(
         "walk",
         help="simulate one walk under the MPC and write its log and figures",
@@ -143,7 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "summary.json, com_velocity.png, footsteps.png and rcof.png.",
     )
     p.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
-    p.add_argument("--velocity", type=float, default=0.5, help="v_des [m/s] (default 0.5)")
+    p.add_argument("--velocity", type=float, default=DEFAULT_VELOCITY,
+                   help=f"v_des [m/s] (default {DEFAULT_VELOCITY:g})")
     add_weight_arguments(p)
     p.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit (0.4)")
     p.add_argument("--duration", type=float, default=10.0, help="walk duration [s] (10)")
@@ -174,28 +67,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def tracking_cost(episode: Any, plan: Any, gait: Any, duration: float) -> Any:
-    """J(δ) of the episode and its parts, as `robustwalk tune` scores it (`walk_cost`)."""
-    import numpy as np
-
-    from ._objective import walk_cost
-    from ._walk import episode_arrays
-
-    def v_des(ts: np.ndarray) -> np.ndarray:
-        ts = np.atleast_1d(ts)
-        out = np.zeros((ts.size, 2))
-        out[:, 0] = [gait.velocity_reference(float(s)) for s in ts]
-        return out
-
-    log = episode_arrays(episode)
-    return walk_cost(
-        log["t"], log["com_vel"][:, :2], v_des, duration=duration,
-        h_final=float(log["com"][-1, 2]) if len(log["com"]) else math.nan,
-        h_des=float(plan.com_height), lambda_=_LAMBDA, threshold=_THRESHOLD,
-        fell=bool(episode.fell),
-    )
-
-
 def save_walk_figures(plan: Any, episode: Any, directory: Path, *, dpi: int = 120) -> list[Path]:
     """footsteps.png, com_velocity.png and rcof.png: the plan with the measured data."""
     from planner.plots import save_figures
@@ -215,8 +86,8 @@ def save_walk_figures(plan: Any, episode: Any, directory: Path, *, dpi: int = 12
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ._bench_mpc import run_mpc_episode
-    from ._cmd_plan import gait_from_args, weights_from_args
+    from .._objective import score_walk, velocity_reference
+    from .._walk import run_walk
 
     # Validate everything, and plan, before anything is written.
     pushes = [parse_push(text) for text in args.push]
@@ -247,13 +118,13 @@ def run(args: argparse.Namespace) -> int:
         def progress(t: float, _duration: float) -> None:
             bar.update(t - bar.n)
 
-        result = run_mpc_episode(
+        result = run_walk(
             robot, gait, weights, duration=args.duration, pushes=pushes,
             friction=args.friction, backend=simulator, mu_max=args.mu_max, seed=args.seed,
-            settings=settings, progress=progress, replan=replan,
+            controller_settings=settings, progress=progress, replan=replan,
         )
-    plan, episode, stats = result.plan, result.episode, result.controller.stats
-    parts = tracking_cost(episode, plan, gait, args.duration)
+    plan, episode, mpc, stats = result.plan, result.episode, result.controller, result.stats
+    parts = score_walk(plan, episode, velocity_reference(gait), duration=args.duration)
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -271,11 +142,11 @@ def run(args: argparse.Namespace) -> int:
         weights={"alpha": list(weights.alpha), "beta": list(weights.beta),
                  "gamma": list(weights.gamma)},
         mu_max=args.mu_max,
-        sim_s=result.sim_s,
-        mpc={"iterations_per_solve": result.controller.settings.iterations,
-             "multiple_shooting": result.controller.settings.multiple_shooting,
-             "contact_constraints": result.controller.settings.contact_constraints,
-             "joint_limits": result.controller.weights.joint_limits,
+        sim_s=episode.sim_wall_s,
+        mpc={"iterations_per_solve": mpc.settings.iterations,
+             "multiple_shooting": mpc.settings.multiple_shooting,
+             "contact_constraints": mpc.settings.contact_constraints,
+             "joint_limits": mpc.weights.joint_limits,
              "solves": stats.solves, "failures": stats.failures,
              "longest_failure_run": stats.longest_failure_run,
              "iterations": stats.iterations, "solve_s": stats.solve_time,
@@ -298,8 +169,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"CoM       final height {summary['final_com_height']:.3f} m "
           f"(plan {plan.com_height:.3f} m); max RCoF {summary['max_rcof'] or math.nan:.3f} "
           f"(ground μ {args.friction:g})")
-    print(f"time      {episode.wall_s:.1f} s wall, RTF {summary['rtf']:.2f}; "
-          f"{stats.solves} solves, {stats.failures} failed")
+    print(f"time      {episode.wall_s:.1f} s wall, real-time factor "
+          f"{summary['realtime_factor']:.2f} ({summary['wall_per_sim_s']:.2f} s wall per "
+          f"simulated s); {stats.solves} solves, {stats.failures} failed")
     if "replan" in summary:
         rp = summary["replan"]
         print(f"replan    {rp['replans']} re-plans, {rp['failures']} failed, median "

@@ -1,0 +1,270 @@
+"""Argument parsing shared by the commands and the benchmarks: weights, gait and cadence,
+pushes, robot and simulator names, the MPC's and the re-planner's options, integers.
+
+Every parser raises `TuneError` (a one-line user error, exit code 2) or, as an argparse
+``type``, `argparse.ArgumentTypeError`, naming the option, the value and what is valid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+from typing import Any
+
+from .._errors import TuneError
+from .._scenario import Simulator
+
+#: v_des of ``plan``, ``walk`` and ``bench mpc`` when not given: the presets' speed, the one
+#: this MPC walks G1 at with the paper's weights (the paper's own is 1.0 m/s). [m/s]
+DEFAULT_VELOCITY = 0.5
+
+
+def default_walk_window(duration: float) -> tuple[float, float]:
+    """The paper's profile for an episode of ``duration`` s: step in place, walk from
+    min(2, duration / 5) s, stop as long before the end. Returns (t_start, t_stop). [s]"""
+    t_start = min(2.0, duration / 5)
+    return t_start, duration - t_start
+
+
+def add_weight_arguments(
+    p: argparse.ArgumentParser, *, alpha: float = 1.0, beta: float = 0.0, gamma: float = 0.0
+) -> None:
+    """``--alpha/--beta/--gamma`` (both axes) and their ``-x``/``-y`` overrides."""
+    for name, default in (("alpha", alpha), ("beta", beta), ("gamma", gamma)):
+        p.add_argument(
+            f"--{name}",
+            type=float,
+            default=default,
+            help=f"{name} on both axes (default {default:g})",
+        )
+        for axis in ("x", "y"):
+            p.add_argument(
+                f"--{name}-{axis}",
+                type=float,
+                default=None,
+                help=f"{name} along {axis} (overrides --{name})",
+            )
+
+
+def weights_from_args(args: argparse.Namespace):
+    """The `planner.Weights` of the arguments added by `add_weight_arguments`."""
+    import planner
+
+    def pair(name: str) -> tuple[float, float]:
+        whole = getattr(args, name)
+        return tuple(
+            whole if getattr(args, f"{name}_{a}") is None else getattr(args, f"{name}_{a}")
+            for a in ("x", "y")
+        )
+
+    return planner.Weights(alpha=pair("alpha"), beta=pair("beta"), gamma=pair("gamma"))
+
+
+def add_cadence_arguments(p: argparse.ArgumentParser) -> None:
+    """``--step-duration`` and ``--double-support`` (the gait's cadence)."""
+    p.add_argument("--step-duration", type=float, default=None, metavar="S",
+                   help="single-support time of a step [s] (default: planner.Gait's, 0.4)")
+    p.add_argument("--double-support", type=float, default=None, metavar="S",
+                   help="double-support time between steps [s] (default: planner.Gait's, 0.1)")
+    p.add_argument("--lift-height", type=float, default=None, metavar="M",
+                   help="swing-foot apex above the ground [m] (default: planner.Gait's, 0.05)")
+
+
+def _knot(step_duration: float, double_support: float) -> float:
+    """The planner sample time: the largest of 0.1 / 0.05 / 0.025 / 0.01 s that divides
+    both durations.
+
+    Raises:
+        TuneError: no such sample time (a duration not a multiple of 0.01 s, or <= 0).
+    """
+    for name, d in (("--step-duration", step_duration), ("--double-support", double_support)):
+        if not d > 0:
+            raise TuneError(f"bad {name} {d:g}: must be > 0 s")
+    for dt in (0.1, 0.05, 0.025, 0.01):
+        if all(abs(d / dt - round(d / dt)) < 1e-6 for d in (step_duration, double_support)):
+            return dt
+    raise TuneError(
+        f"bad --step-duration {step_duration:g} / --double-support {double_support:g}: "
+        "both must be whole multiples of 0.01 s (the planner's sample time divides them)"
+    )
+
+
+def gait_from_args(args: argparse.Namespace):
+    """The paper's `planner.Gait` from ``velocity``, ``duration``, ``t_start``, ``t_stop``:
+    walking starts at min(2, duration / 5) s and stops as long before the end by default.
+    ``step_duration`` / ``double_support`` (if given) set the cadence; the planner's
+    sample time becomes the largest of 0.1 / 0.05 / 0.025 / 0.01 s that divides them."""
+    import planner
+
+    duration = args.duration
+    default_start, _ = default_walk_window(duration)
+    t_start = args.t_start if args.t_start is not None else default_start
+    if args.t_start is not None and not 0 <= t_start < duration:
+        raise TuneError(f"bad --t-start {t_start:g}: the walk must start in [0, --duration "
+                        f"{duration:g}) s")
+    t_stop = args.t_stop if args.t_stop is not None else duration - t_start
+    if args.t_stop is not None and not t_start <= t_stop <= duration:
+        raise TuneError(f"bad --t-stop {t_stop:g}: the walk must stop between its start "
+                        f"{t_start:g} s and --duration {duration:g} s")
+    cadence = {
+        name: getattr(args, name)
+        for name in ("step_duration", "double_support")
+        if getattr(args, name, None) is not None
+    }
+    if cadence:
+        defaults = planner.Gait()
+        cadence["dt"] = _knot(
+            cadence.get("step_duration", defaults.step_duration),
+            cadence.get("double_support", defaults.double_support),
+        )
+    lift = getattr(args, "lift_height", None)
+    if lift is not None:
+        if not (math.isfinite(lift) and lift > 0):
+            raise TuneError(f"bad --lift-height {lift:g}: must be > 0 m")
+        cadence["lift_height"] = lift
+    return planner.Gait(
+        velocity=args.velocity, duration=duration, t_start_walk=t_start, t_stop_walk=t_stop,
+        velocity_ramp=getattr(args, "velocity_ramp", 0.0), **cadence,
+    )
+
+
+#: ``FX,FY,FZ@START:DURATION`` (N, s).
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_PUSH = re.compile(
+    rf"^\s*({_NUMBER}),({_NUMBER}),({_NUMBER})@({_NUMBER}):({_NUMBER})\s*$"
+)
+
+
+_PUSH_FORM = "FX,FY,FZ@START:DURATION (N on the torso, s), e.g. 0,60,0@4.9:0.2"
+
+
+def parse_push(text: str) -> Any:
+    """A ``--push`` value as a `sim.Push` on the robot's torso.
+
+    Raises:
+        TuneError: not of the form `_PUSH_FORM`, a negative start or a duration <= 0.
+    """
+    import sim
+
+    m = _PUSH.match(text)
+    if m is None:
+        raise TuneError(f"bad --push {text!r}: expected {_PUSH_FORM}")
+    fx, fy, fz, start, duration = (float(g) for g in m.groups())
+    if start < 0 or duration <= 0:
+        raise TuneError(f"bad --push {text!r}: START must be >= 0 and DURATION > 0 s")
+    return sim.Push(force=(fx, fy, fz), start=start, duration=duration)
+
+
+def parse_robot(name: str) -> Any:
+    """The built-in robot ``name``, or a `TuneError` listing the valid names."""
+    import robots
+
+    if name not in robots.ROBOTS:
+        raise TuneError(f"unknown --robot {name!r}; valid: {', '.join(sorted(robots.ROBOTS))}")
+    return robots.load(name)
+
+
+def parse_simulator(name: str) -> Simulator:
+    """The `Simulator` named ``name``, or a `TuneError` listing the valid names."""
+    try:
+        return Simulator(name)
+    except ValueError:
+        valid = ", ".join(s.value for s in Simulator)
+        raise TuneError(f"unknown --sim {name!r}; valid: {valid}") from None
+
+
+def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
+    """The MPC options shared by ``walk`` and ``bench mpc``."""
+    p.add_argument("--iterations", type=int, default=None, metavar="N",
+                   help="iLQG iterations per 20 ms re-solve (default: wbc.MPCSettings, 1; "
+                   "2 survives more pushes at about 1.6x the wall time)")
+    p.add_argument("--multiple-shooting", action="store_true",
+                   help="warm-start each re-solve from the previous prediction's states as "
+                   "shooting nodes (FDDP; no diverged re-solves; use with --iterations 3)")
+    p.add_argument("--contact-constraints", default=None,
+                   choices=("penalty", "augmented_lagrangian"),
+                   help="how the prediction keeps its contact wrenches in the sole's CoP "
+                   "box and friction pyramid (default: wbc.MPCSettings, penalty)")
+    p.add_argument("--joint-limits", type=float, default=None, metavar="W",
+                   help="weight (penalty ρ) of the joint position limits in the prediction "
+                   "(default 0: off; 1e4 with --contact-constraints augmented_lagrangian)")
+
+
+def mpc_settings_from_args(args: argparse.Namespace, robot: Any = None) -> Any:
+    """`wbc.MPCSettings` from the ``add_mpc_arguments`` options (None: the defaults).
+
+    ``robot`` sizes the default whole-body weights when ``--joint-limits`` changes them.
+
+    Raises:
+        TuneError: ``--iterations`` below 1, ``--joint-limits`` negative or not finite.
+    """
+    shooting = bool(getattr(args, "multiple_shooting", False))
+    constraints = getattr(args, "contact_constraints", None)
+    limits = getattr(args, "joint_limits", None)
+    if args.iterations is None and not shooting and constraints is None and limits is None:
+        return None
+    if args.iterations is not None and args.iterations < 1:
+        raise TuneError(f"bad --iterations {args.iterations}: must be an integer >= 1")
+    if limits is not None and not (math.isfinite(limits) and limits >= 0):
+        raise TuneError(f"bad --joint-limits {limits:g}: must be a finite weight >= 0")
+    import dataclasses
+
+    import wbc
+
+    extra = {} if args.iterations is None else {"iterations": args.iterations}
+    if constraints is not None:
+        extra["contact_constraints"] = constraints
+    if limits is not None:
+        base = wbc.default_weights(robot) if robot is not None else wbc.MPC_WEIGHTS
+        extra["weights"] = dataclasses.replace(base, joint_limits=float(limits))
+    return wbc.MPCSettings(multiple_shooting=shooting, **extra)
+
+
+def replan_settings_from_args(args: argparse.Namespace) -> Any:
+    """`planner.RecedingSettings` from ``--replan`` / ``--replan-period`` (None: no re-plan).
+
+    Raises:
+        TuneError: ``--replan-period`` without ``--replan``, or not > 0.
+    """
+    period = getattr(args, "replan_period", None)
+    if not getattr(args, "replan", False):
+        if period is not None:
+            raise TuneError("--replan-period needs --replan")
+        return None
+    import planner
+
+    if period is None:
+        return planner.RecedingSettings()
+    if not (math.isfinite(period) and period > 0):
+        raise TuneError(
+            f"bad --replan-period {period:g}: must be > 0 s, a multiple of the planner knot "
+            "(e.g. 0.1 or 0.5)"
+        )
+    return planner.RecedingSettings(period=period)
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def seed_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def format_weights(weights: dict) -> str:
+    """``"beta = 70, gamma = 30"``: a weight vector as the commands print it."""
+    return ", ".join(f"{k} = {v:.4g}" for k, v in weights.items())
+
