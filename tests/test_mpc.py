@@ -193,6 +193,28 @@ def test_a_long_horizon_starts_from_the_held_state(g1):
     assert mpc.stats.failures == 0
 
 
+def test_a_long_horizon_on_a_quick_cadence_starts_from_the_better_first_solve(g1):
+    # Stepping in place (2 s) on 0.35 + 0.05 s steps with a 0.8 s horizon, the open-loop
+    # rollout of the quasi-static torques ends at a finite cost of 2.5e301 from which no
+    # step descends; that first solve was kept, every re-solve from it failed (30 in a
+    # row) and G1 fell at 0.61 s while standing. The held-state start is tried too and
+    # the better kept.
+    gait = planner.Gait(velocity=1.0, step_duration=0.35, double_support=0.05, dt=0.05,
+                        duration=2.0, t_start_walk=2.0, t_stop_walk=2.0)
+    plan = planner.plan(g1, gait, planner.Weights.uniform(1.0, 0.0, 0.0))
+    settings = wbc.MPCSettings(horizon=0.8, multiple_shooting=True, iterations=3)
+    mpc = wbc.MPC(g1, plan, settings)
+    with sim.make_backend("pybullet", g1) as b:  # its state at rest, as a walk starts
+        b.reset(g1.q_standing, None)
+        q, v = b.state()
+    mpc.set_dt(1e-3)
+    mpc.reset(0.0, q, v)
+    assert mpc.result.cost < 1e3
+    taus = [mpc(tick * 1e-3, q, v) for tick in range(1, 61)]
+    assert all(np.all(np.isfinite(tau)) for tau in taus)
+    assert mpc.stats.failures == 0
+
+
 def test_multiple_shooting_mpc_stands_and_steps(g1):
     # The FDDP warm start in the loop: standing, then one step, in PyBullet; no failed
     # re-solve (a multiple-shooting re-solve cannot diverge on its warm start).

@@ -462,13 +462,16 @@ class MPC:
         # Each knot starts from the torques that hold the measured pose on its contacts.
         us0 = np.array([self.dynamics.quasi_static(x, st.contacts) for st in self._stages[:-1]])
         result = self._solve(us0, None, self._solver_init)
-        if not _usable(result):
+        if not _usable(result) or result.status is Status.NO_DESCENT:
             # The open-loop rollout of those torques diverges over a long horizon (0.8 s
-            # on G1: NaN): start again from the measured state held at every knot, as
-            # the nodes of a multiple-shooting solve.
+            # on G1: NaN, or a finite 2.5e301 from which no step descends): start again
+            # from the measured state held at every knot, as the nodes of a
+            # multiple-shooting solve, and keep the better of the two.
             still = np.tile(x, (self.settings.knots + 1, 1))
             shooting = dataclasses.replace(self._solver_init, multiple_shooting=True)
-            result = self._solve(us0, still, shooting)
+            held = self._solve(us0, still, shooting)
+            if _usable(held) and (not _usable(result) or held.cost < result.cost):
+                result = held
         if not _usable(result):
             raise WBCError(f"the MPC's first solve at t = {t:.3f} s diverged (cost {result.cost})")
         self.result = result
