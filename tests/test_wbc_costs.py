@@ -140,6 +140,7 @@ def _residuals(robot, dyn, rng):
         "torso_vertical": wbc.FrameVerticalResidual(torso),
         "foot_vertical": wbc.FrameVerticalResidual(lf),
         "joint_limits": wbc.JointLimitResidual(m, 0.02),
+        "angular_momentum": wbc.CentroidalAngularMomentumResidual(m, rng.standard_normal(3)),
     }
 
 

@@ -503,6 +503,45 @@ class DCMResidual(Residual):
         J[:, nv:] = Jc / self.omega
 
 
+class CentroidalAngularMomentumResidual(Residual):
+    """``r = L(q, v) - L_ref`` (3,): the robot's angular momentum about its CoM, world
+    axes. [N m s]
+
+    The LIPM has none, and its rate moves the contact's CoP away from the ZMP of the CoM
+    motion by ``L̇ / (m g)``. Without a price on it the prediction tracks the planned CoM
+    to millimetres by swinging the torso against the legs (found at 0.7 m/s on G1: a
+    roll rate of 8-13 N m through single support, the CoP 2.4-7 cm outside the ZMP of
+    the predicted CoM, on the outer edge of a 5 cm sole that the real foot then rolled
+    over).
+
+    Computes the centroidal dynamics on a data object of its own (Pinocchio's
+    derivatives overwrite the kinematics the other residuals read).
+    """
+
+    nr = 3
+    need = Need.NONE
+
+    def __init__(self, model, reference: np.ndarray | None = None) -> None:
+        self.reference = _vec(reference, 3, "angular momentum reference")
+        self._data = model.createData()
+        self._zero_a = np.zeros(model.nv)
+
+    def span(self, nv, nu):
+        return slice(0, 2 * nv)
+
+    def calc(self, kin, x, u, r):
+        h = pin.computeCentroidalMomentum(kin.model, self._data, kin.q, kin.v)
+        np.subtract(h.angular, self.reference, out=r)
+
+    def jacobian(self, kin, x, u, J):
+        nv = kin.nv
+        dh_dq, _, _, dh_dv = pin.computeCentroidalDynamicsDerivatives(
+            kin.model, self._data, kin.q, kin.v, self._zero_a
+        )
+        J[:, :nv] = dh_dq[3:]
+        J[:, nv:] = dh_dv[3:]
+
+
 class FramePositionResidual(Residual):
     """``r = p_f(q)[axes] - ref`` in the world frame (e.g. a foot, or the torso height). [m]"""
 

@@ -19,6 +19,8 @@ Terms (Sec. II-B of the paper, after Erez et al. 2013), with their names in the
 - ``left_wrench``, ``right_wrench``: optional CoP-in-sole and friction-pyramid penalties.
 - ``joint_limits``: the actuated joints inside their position limits less
   ``joint_limit_margin`` (off by default). [rad]
+- ``angular_momentum``: the centroidal angular momentum towards 0, quadratic (off by
+  default): its rate moves the CoP off the ZMP of the CoM motion. [N m s]
 
 With ``contact_constraints="augmented_lagrangian"`` the wrench and joint-limit
 inequalities of the running knots are augmented Lagrangians (their weight the penalty),
@@ -45,6 +47,7 @@ from ._costs import (
     ControlResidual,
     CostModel,
     CostTerm,
+    CentroidalAngularMomentumResidual,
     DCMResidual,
     FramePositionResidual,
     FrameVelocityResidual,
@@ -92,6 +95,7 @@ class WholeBodyWeights:
     sole_margin: float = 0.0  # [m] the CoP box of the wrench terms is the sole less this
     joint_limits: float = 0.0
     joint_limit_margin: float = 0.02  # [rad] (or m: prismatic joints)
+    angular_momentum: float = 0.0
     dcm: float = 0.0
     terminal_dcm: float = 0.0
     terminal_com_scale: float = 1.0
@@ -258,6 +262,13 @@ def whole_body_costs(
                     else AugmentedLagrangian(ContactWrenchResidual.nr),
                 )
             )
+    terms.append(
+        CostTerm(
+            "angular_momentum",
+            CentroidalAngularMomentumResidual(m),
+            scale * w.angular_momentum,
+        )
+    )
     return CostModel(terms)
 
 
