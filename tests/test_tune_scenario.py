@@ -161,12 +161,20 @@ def test_good_file_and_gait_errors(tmp_path):
     path.write_text(GOOD)
     s = tune.load_scenario(path)
     assert s.name == "mine" and len(s.pushes) == 2 and s.weights.start["beta"] == 1000.0
-    bad_gait = s.replace(gait={"velocty": 1.0})
+    # A gait table becomes a planner.Gait when the scenario is made: a bad one fails there.
+    assert isinstance(s.gait, planner.Gait) and s.make_gait() is s.gait
     with pytest.raises(TuneError, match=r"gait\.velocty: unknown key \(did you mean 'velocity'"):
-        bad_gait.make_gait()
+        s.replace(gait={"velocty": 1.0})
     with pytest.raises(TuneError, match=r"gait: .*t_stop_walk"):
-        s.replace(gait={"t_stop_walk": 20.0}).make_gait()
-    assert s.replace(gait={"first_swing": "left"}).make_gait().first_swing.value == "left"
+        s.replace(gait={"t_stop_walk": 20.0})
+    with pytest.raises(TuneError, match=r"gait\.first_swing: unknown side 'up'; valid: 'left'"):
+        s.replace(gait={"first_swing": "up"})
+    assert s.replace(gait={"first_swing": "left"}).gait.first_swing.value == "left"
+    bad = GOOD.replace("[weights]", "[gait]\nt_stop_walk = 20.0\n\n[weights]", 1)
+    assert "[gait]" in bad
+    path.write_text(bad)
+    with pytest.raises(TuneError, match=r"good\.toml: gait: .*t_stop_walk"):
+        tune.load_scenario(path)
 
 
 def test_unknown_preset_lists_the_presets():

@@ -266,8 +266,7 @@ class ReproduceResult:
 
 def _adapt(preset: Scenario, settings: ReproduceSettings, name: str, **changes: Any) -> Scenario:
     """A preset at the reproduction's robot, simulator, speed, duration and seed."""
-    gait = dict(preset.gait)
-    gait["velocity"] = settings.velocity
+    gait = dataclasses.replace(preset.gait, velocity=settings.velocity)
     scenario = preset.replace(
         name=name,
         robot=settings.robot,

@@ -19,6 +19,8 @@ import re
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+import planner
+import robots
 import sim
 
 from ._disturbance import DisturbanceSpec
@@ -381,6 +383,39 @@ def _is_int(name: str) -> bool:
     return ctl.field_kind(name) is int
 
 
+def gait_from_dict(table: Any, path: str) -> planner.Gait:
+    """A `planner.Gait` from a ``[gait]`` table of its fields (``first_swing`` as
+    ``"left"`` / ``"right"``); a missing field keeps the planner's default.
+
+    Raises:
+        _FieldError: under ``path``: an unknown key (with the close match and the valid
+            ones) or a value the planner rejects.
+    """
+    kwargs = dict(_table(table, path))
+    _check_keys(kwargs, [f.name for f in dataclasses.fields(planner.Gait)], path)
+    side = kwargs.get("first_swing")
+    if side is not None and not isinstance(side, robots.Side):
+        valid = ", ".join(repr(s.value) for s in robots.Side)
+        try:
+            kwargs["first_swing"] = robots.Side(side)
+        except ValueError:
+            raise _FieldError(
+                f"{path}.first_swing", f"unknown side {side!r}; valid: {valid}"
+            ) from None
+    try:
+        return planner.Gait(**kwargs)
+    except (TypeError, ValueError) as e:  # PlannerError is a ValueError
+        raise _FieldError(path, str(e)) from None
+
+
+def gait_to_dict(gait: planner.Gait) -> dict[str, Any]:
+    """Every field of a gait as `gait_from_dict` reads it (None, the planner's "derive it
+    from the robot", is left out: TOML has no null)."""
+    d = {f.name: getattr(gait, f.name) for f in dataclasses.fields(gait)}
+    d["first_swing"] = gait.first_swing.value
+    return {k: v for k, v in d.items() if v is not None}
+
+
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class ObjectiveSpec:
     """What one evaluation computes. ``QUADRATIC`` is a hook for tests and benchmarks.
@@ -462,8 +497,8 @@ class Scenario:
         name: short name (presets: ``s2-push``, ...).
         description: one line.
         robot: a `robots.load` name.
-        gait: keyword arguments of `planner.Gait` (step timing, velocity profile, ...);
-            empty = the planner's defaults.
+        gait: the `planner.Gait` (step timing, velocity profile, ...); a mapping of its
+            fields is converted (and checked) on construction, as a TOML ``[gait]`` table.
         duration: simulated time of one episode. [s]
         pushes: the external pushes.
         friction: ground friction coefficient in the simulator.
@@ -494,7 +529,7 @@ class Scenario:
     name: str
     description: str = ""
     robot: str = "g1"
-    gait: dict[str, Any] = dataclasses.field(default_factory=dict)
+    gait: planner.Gait = dataclasses.field(default_factory=planner.Gait)
     duration: float  # [s]
     pushes: tuple[Any, ...] = ()  # sim.Push
     friction: float = 1.0
@@ -522,7 +557,8 @@ class Scenario:
             raise _FieldError("name", "must not be empty")
         _string(self.description, "description")
         _string(self.robot, "robot")
-        object.__setattr__(self, "gait", dict(_table(self.gait, "gait")))
+        if not isinstance(self.gait, planner.Gait):
+            object.__setattr__(self, "gait", gait_from_dict(self.gait, "gait"))
         object.__setattr__(
             self, "duration", _positive(_number(self.duration, "duration"), "duration")
         )
@@ -610,31 +646,9 @@ class Scenario:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
-    def make_gait(self) -> Any:
-        """The `planner.Gait` of this scenario.
-
-        Raises:
-            TuneError: a gait key the planner does not know, or a value it rejects.
-        """
-        import planner
-
-        valid = [f.name for f in dataclasses.fields(planner.Gait)]
-        _check_keys(self.gait, valid, "gait")
-        kwargs = dict(self.gait)
-        if isinstance(kwargs.get("first_swing"), str):
-            import robots
-
-            try:
-                kwargs["first_swing"] = robots.Side(kwargs["first_swing"])
-            except ValueError:
-                raise TuneError(
-                    f"gait.first_swing: unknown side {kwargs['first_swing']!r}; "
-                    "valid: 'left', 'right'"
-                ) from None
-        try:
-            return planner.Gait(**kwargs)
-        except (TypeError, ValueError) as e:
-            raise TuneError(f"gait: {e}") from e
+    def make_gait(self) -> planner.Gait:
+        """The `planner.Gait` of this scenario (``gait``; kept for older callers)."""
+        return self.gait
 
     def to_dict(self) -> dict[str, Any]:
         """A TOML/JSON-able dict that `scenario_from_dict` turns back into this scenario."""
@@ -653,7 +667,7 @@ class Scenario:
             "calls": self.calls,
             "initial_points": self.initial_points,
             "timeout": self.timeout,
-            "gait": dict(self.gait),
+            "gait": gait_to_dict(self.gait),
             "controller_settings": dict(self.controller_settings),
             "pushes": [push_to_dict(p) for p in self.pushes],
             "weights": self.weights.to_dict(),
@@ -717,7 +731,7 @@ def _from_dict(data: Mapping[str, Any]) -> Scenario:
         if key in data:
             kwargs["lambda_" if key == "lambda" else key] = check(data[key], key)
     if "gait" in data:
-        kwargs["gait"] = dict(_table(data["gait"], "gait"))
+        kwargs["gait"] = gait_from_dict(data["gait"], "gait")
     if "controller_settings" in data:
         kwargs["controller_settings"] = dict(
             _table(data["controller_settings"], "controller_settings")
