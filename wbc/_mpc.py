@@ -43,13 +43,15 @@ _log = logging.getLogger(__name__)
 #: from knot to knot after each lift-off, and the feet slipped on low friction).
 MPC_WEIGHTS = WholeBodyWeights(wrench=1.0, torque=1e-2)
 
-#: The built-in robot `MPC_WEIGHTS` were tuned on; `default_weights` rescales them by
-#: its weight m g and its m g h (h the standing CoM height).
-_REFERENCE_ROBOT = "g1"
+#: G1 (``robots.load("g1")``), on which `MPC_WEIGHTS` were tuned: its total mass [kg] and
+#: standing CoM height [m], to the last bit, so that `default_weights` rescales by them
+#: without loading G1 (and G1 itself gets `MPC_WEIGHTS` exactly; tested against the URDF).
+_REFERENCE_MASS = 33.34114202  # [kg]
+_REFERENCE_COM_HEIGHT = 0.6792725320628171  # [m]
 
 
 def default_weights(robot) -> WholeBodyWeights:
-    """`MPC_WEIGHTS` sized for ``robot``.
+    """`MPC_WEIGHTS` sized for ``robot`` (anything with ``mass`` [kg] and ``com_height`` [m]).
 
     The torque weight is scaled by ``(m g h of G1 / m g h)²`` and the contact-wrench
     weight by ``(m g of G1 / m g)²``, so that torques and forces of the same size relative
@@ -57,11 +59,8 @@ def default_weights(robot) -> WholeBodyWeights:
     With G1's weights unchanged Talos, 2.7 times heavier, fell at 1.4 s while stepping
     in place; rescaled, it walks the 10 s profile. G1 gets `MPC_WEIGHTS` exactly.
     """
-    import robots  # cached per process
-
-    ref = robots.load(_REFERENCE_ROBOT)
-    weight = robot.mass / ref.mass
-    moment = weight * robot.com_height / ref.com_height
+    weight = robot.mass / _REFERENCE_MASS
+    moment = weight * robot.com_height / _REFERENCE_COM_HEIGHT
     return dataclasses.replace(
         MPC_WEIGHTS,
         torque=MPC_WEIGHTS.torque / moment**2,
