@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import os
 import sysconfig
 from collections.abc import Callable
 from pathlib import Path
@@ -79,14 +80,54 @@ def _load_cached(name: str) -> Robot:
     return _BUILTIN[name]()
 
 
-def load(name: str = "g1") -> Robot:
-    """Load a built-in humanoid by name (``"g1"``, the default, or ``"talos"``).
+@functools.cache
+def _load_file_cached(path: Path, _stamp: tuple[int, int]) -> Robot:
+    from ._toml import load_toml
 
-    The result is cached per process; a `Robot` is immutable, so sharing it is safe.
+    return load_toml(path)
+
+
+#: Where the example robot TOML files ship (``talos.toml``: Talos as a file).
+EXAMPLES_DIR: Path = Path(__file__).parent / "examples"
+
+
+def resolve_name(name: str | os.PathLike) -> str:
+    """The canonical form of a `load` argument: a built-in name in lower case, or the
+    absolute path of a robot TOML file (so that another process or directory loads the
+    same robot).
 
     Raises:
-        RobotError: unknown name (the message lists the known ones).
+        RobotError: neither a built-in name nor an existing ``.toml`` file.
     """
-    if not isinstance(name, str) or name.lower() not in _BUILTIN:
-        raise RobotError(f"unknown robot {name!r}; known robots: {', '.join(ROBOTS)}")
-    return _load_cached(name.lower())
+    from ._toml import is_robot_file
+
+    if is_robot_file(name):
+        path = Path(name).expanduser()
+        if not path.is_file():
+            raise RobotError(f"robot file not found: {path}")
+        return str(path.resolve())
+    if isinstance(name, str) and name.lower() in _BUILTIN:
+        return name.lower()
+    raise RobotError(
+        f"unknown robot {name!r}; known robots: {', '.join(ROBOTS)}, "
+        "or a robot TOML file (a path ending in .toml)"
+    )
+
+
+def load(name: str | os.PathLike = "g1") -> Robot:
+    """Load a built-in humanoid by name (``"g1"``, the default, or ``"talos"``), or the
+    one a robot TOML file describes (a path ending in ``.toml``; see `robots._toml`).
+
+    The result is cached per process (a file's, until the file changes); a `Robot` is
+    immutable, so sharing it is safe.
+
+    Raises:
+        RobotError: unknown name (the message lists the known ones), or a bad robot file
+            (the message names the file, the field and the valid choices).
+    """
+    key = resolve_name(name)
+    if key in _BUILTIN:
+        return _load_cached(key)
+    path = Path(key)
+    st = path.stat()
+    return _load_file_cached(path, (st.st_mtime_ns, st.st_size))

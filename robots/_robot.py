@@ -112,6 +112,8 @@ class Robot:
         effort_limit: torque bound of each actuated joint, shape (nu,). [N m]
         velocity_limit: speed bound of each actuated joint, shape (nu,). [rad/s]
         joint_names: actuated joints in Pinocchio (and URDF simulator) order.
+        mpc_locked_joints: the joints a whole-body controller's prediction should hold
+            rigid (a robot TOML file's ``locked_joints``); None: the controller's default.
     """
 
     name: str
@@ -127,6 +129,7 @@ class Robot:
     effort_limit: np.ndarray  # [N m]
     velocity_limit: np.ndarray  # [rad/s]
     joint_names: tuple[str, ...]
+    mpc_locked_joints: tuple[str, ...] | None = None
     _locked: tuple[str, ...] = dataclasses.field(default=(), repr=False)
     _full: Robot | None = dataclasses.field(default=None, repr=False)
 

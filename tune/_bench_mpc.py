@@ -95,7 +95,9 @@ def run_mpc_episode(
         raise TuneError("the walking controller wbc.MPC is not available in this build")
     simulator = Simulator(backend) if isinstance(backend, str) else backend
     plan = planner.plan(robot, gait, weights, mu_max=mu_max)
-    mpc = wbc.MPC(robot, plan, settings or wbc.MPCSettings())
+    from ._walk import robot_mpc_settings
+
+    mpc = wbc.MPC(robot, plan, robot_mpc_settings(robot, settings or wbc.MPCSettings()))
     controller = mpc
     if replan is not None:
         from ._replan import make_replanning
@@ -114,8 +116,9 @@ def run_mpc_episode(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from ._cmd_plan import add_weight_arguments
+    from ._cmd_walk import ROBOT_HELP
 
-    parser.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
+    parser.add_argument("--robot", default="g1", help=ROBOT_HELP + " (default: g1)")
     parser.add_argument("--sim", default="pybullet",
                         help="simulator: pybullet or mujoco (default: pybullet)")
     parser.add_argument("--velocity", type=float, default=0.5,

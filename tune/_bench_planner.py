@@ -13,7 +13,8 @@ import numpy as np
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
+    parser.add_argument("--robot", default="g1",
+                        help="built-in robot (g1, talos) or a robot TOML file (default: g1)")
     parser.add_argument("--velocity", type=float, default=1.0, help="v_des [m/s] (default 1)")
     parser.add_argument("--alpha", type=float, default=1.0, help="alpha, both axes (1)")
     parser.add_argument("--beta", type=float, default=70.0, help="beta, both axes (70)")
@@ -91,12 +92,13 @@ def run(args: argparse.Namespace) -> dict:
     import proxsuite
 
     import planner
-    import robots
 
     if args.repeat < 1:
         raise planner.PlannerError(f"--repeat must be >= 1, got {args.repeat}")
     _require_osqp()
-    robot = robots.load(args.robot)
+    from ._cmd_walk import parse_robot
+
+    robot = parse_robot(args.robot)
     weights = planner.Weights.uniform(alpha=args.alpha, beta=args.beta, gamma=args.gamma)
     gait = planner.Gait(velocity=args.velocity)
     planner.build_problem(robot, gait, weights)  # warm-up: first-call imports

@@ -6,12 +6,12 @@ import argparse
 import statistics
 import time
 
-import robots
 import sim
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
+    parser.add_argument("--robot", default="g1",
+                        help="built-in robot (g1, talos) or a robot TOML file (default: g1)")
     parser.add_argument("--duration", type=float, default=5.0,
                         help="simulated seconds of the standing episode (default: 5)")
     parser.add_argument("--steps", type=int, default=2000,
@@ -32,7 +32,9 @@ def run(args: argparse.Namespace) -> dict:
     median state read-out [µs], and the real-time factor (wall s per simulated s) of a
     standing PD episode with state read-out, contact wrenches and full logging."""
     _check(args)
-    robot = robots.load(args.robot)
+    from ._cmd_walk import parse_robot
+
+    robot = parse_robot(args.robot)
     out: dict = {"robot": robot.name, "dt": 1e-3, "episode_s": args.duration}
     for kind in sim.BackendKind:
         name = kind.value

@@ -79,7 +79,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--start", action="store_true", help="with --weights-from: the run's start weights"
     )
     p.add_argument("--sim", help="simulator: pybullet or mujoco (default: the scenario's)")
-    p.add_argument("--robot", help="built-in robot (default: the scenario's)")
+    p.add_argument("--robot", help="built-in robot or robot TOML file (default: the "
+                   "scenario's)")
     p.add_argument("--seed", type=int, help="seed of the draws (default: the scenario's)")
     add_pool_arguments(p)
     p.set_defaults(func=run)
@@ -157,7 +158,7 @@ def format_summary(e) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ._cmd_walk import parse_robot, parse_simulator
+    from ._cmd_walk import parse_robot, parse_simulator, robot_argument
     from ._evaluate import evaluate_weights
     from ._scenario import load_scenario
 
@@ -166,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
         scenario = scenario.replace(backend=parse_simulator(args.sim))
     if args.robot is not None:
         parse_robot(args.robot)
-        scenario = scenario.replace(robot=args.robot)
+        scenario = scenario.replace(robot=robot_argument(args.robot))
     if args.seed is not None and args.seed < 0:
         raise TuneError(f"--seed must be >= 0, got {args.seed}")
     point = weights_from_args(args, scenario)

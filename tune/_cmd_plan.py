@@ -114,8 +114,6 @@ def gait_from_args(args: argparse.Namespace):
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    import robots
-
     p = subparsers.add_parser(
         "plan",
         help="plan a walk (CoM, ZMP, footsteps) and write plan.json and figures",
@@ -123,7 +121,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "at --velocity, step in place) and write DIR/plan.json, footsteps.png, "
         "com_velocity.png and rcof.png.",
     )
-    p.add_argument("--robot", choices=sorted(robots.ROBOTS), default="g1", help="robot")
+    from ._cmd_walk import ROBOT_HELP, robot_type
+
+    p.add_argument("--robot", type=robot_type, default="g1", help=ROBOT_HELP + " (default: g1)")
     p.add_argument("--velocity", type=float, default=1.0, help="v_des [m/s] (default 1.0)")
     add_weight_arguments(p)
     p.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit (0.4)")
@@ -150,13 +150,14 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     import planner
-    import robots
 
     # Validate and plan before anything is written.
     weights = weights_from_args(args)
     gait = gait_from_args(args)
     duration = gait.duration
-    robot = robots.load(args.robot)
+    from ._cmd_walk import parse_robot
+
+    robot = parse_robot(args.robot)
     plan = planner.plan(robot, gait, weights, mu_max=args.mu_max)
 
     out: Path = args.out

@@ -32,8 +32,6 @@ def _positive_float(text: str) -> float:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    import robots
-
     from ._scenario import Simulator
 
     p = subparsers.add_parser(
@@ -45,7 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "paper's. Walks run at the paper's v_des = 1.0 m/s unless --velocity asks for a "
         "slower variant. A killed reproduction continues with --resume.",
     )
-    p.add_argument("--robot", default="g1", choices=sorted(robots.ROBOTS), help="default g1")
+    from ._cmd_walk import ROBOT_HELP, robot_type
+
+    p.add_argument("--robot", type=robot_type, default="g1", help=ROBOT_HELP + " (default: g1)")
     p.add_argument(
         "--sim",
         default=Simulator.PYBULLET.value,
@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     from ._reproduce_report import dumps, write_reproduction_report
 
     settings = ReproduceSettings(
-        robot=args.robot,
+        robot=args.robot,  # canonical (robot_type): a resume compares it
         simulator=args.sim,
         scenarios=args.scenarios,
         quick=args.quick,

@@ -16,7 +16,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="a run's best and start weights on held-out draws, the other simulator, "
         "another robot",
         description="Evaluate the best and the start weights of the tuning run in RUN_DIR "
-        "on each target: a simulator (pybullet, mujoco), a built-in robot (g1, talos), "
+        "on each target: a simulator (pybullet, mujoco), a built-in robot (g1, talos) or "
+        "a robot TOML file, "
         "seed:N (the run's scenario with other draws), or a preset / scenario file (its "
         "disturbances with the run's weights). Default targets: seed:<run seed + 1>, the "
         "other simulator, the other robot.",

@@ -96,6 +96,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="P",
         help="safe exploration: propose only points whose modelled fall probability is < P",
     )
+    from ._cmd_walk import ROBOT_HELP
+
+    p.add_argument("--robot", help=ROBOT_HELP + " (default: the scenario's)")
     p.add_argument("--no-report", action="store_true", help="do not write the report")
     p.add_argument("--no-replay", action="store_true", help="report without the HTML replay")
     p.set_defaults(func=run)
@@ -115,6 +118,10 @@ def run(args: argparse.Namespace) -> int:
         overrides["episodes"] = args.episodes
     if args.safe is not None:
         overrides["safe"] = args.safe
+    if args.robot is not None:
+        from ._cmd_walk import robot_argument
+
+        overrides["robot"] = robot_argument(args.robot)
     if overrides:
         scenario = scenario.replace(**overrides)
     bar = None

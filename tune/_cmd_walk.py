@@ -43,13 +43,48 @@ def parse_push(text: str) -> Any:
     return sim.Push(force=(fx, fy, fz), start=start, duration=duration)
 
 
-def parse_robot(name: str) -> Any:
-    """The built-in robot ``name``, or a `TuneError` listing the valid names."""
+#: The ``--robot`` help of every command.
+ROBOT_HELP = "built-in robot (g1, talos) or a robot TOML file, e.g. robots/examples/talos.toml"
+
+
+def robot_argument(text: str) -> str:
+    """A ``--robot`` value in canonical form: a built-in name, or a robot TOML file's
+    absolute path (what a scenario stores and worker processes load).
+
+    Raises:
+        TuneError: neither (the message lists the valid names), or no such file.
+    """
     import robots
 
-    if name not in robots.ROBOTS:
-        raise TuneError(f"unknown --robot {name!r}; valid: {', '.join(sorted(robots.ROBOTS))}")
-    return robots.load(name)
+    try:
+        return robots.resolve_name(text)
+    except robots.RobotError as e:
+        if str(text).lower().endswith(".toml"):
+            raise TuneError(f"bad --robot {text!r}: {e}") from None
+        raise TuneError(
+            f"unknown --robot {text!r}; valid: {', '.join(sorted(robots.ROBOTS))}, "
+            "or a robot TOML file (a path ending in .toml)"
+        ) from None
+
+
+def robot_type(text: str) -> str:
+    """`robot_argument` as an argparse ``type=`` (a bad name exits 2 with the usage)."""
+    try:
+        return robot_argument(text)
+    except TuneError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def parse_robot(name: str) -> Any:
+    """The robot ``--robot name`` names (see `robot_argument`), loaded.
+
+    Raises:
+        TuneError: an unknown name or a missing file.
+        robots.RobotError: a robot file with a bad field (naming file and field).
+    """
+    import robots
+
+    return robots.load(robot_argument(name))
 
 
 def parse_simulator(name: str) -> Simulator:
@@ -142,7 +177,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "the pushes and the ground friction given, and write DIR/episode.npz, plan.json, "
         "summary.json, com_velocity.png, footsteps.png and rcof.png.",
     )
-    p.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
+    p.add_argument("--robot", default="g1", help=ROBOT_HELP + " (default: g1)")
     p.add_argument("--velocity", type=float, default=0.5, help="v_des [m/s] (default 0.5)")
     add_weight_arguments(p)
     p.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit (0.4)")

@@ -206,9 +206,9 @@ def resolve_target(scenario: Scenario, text: str) -> Scenario:
     """The scenario a run's weights are transferred to.
 
     ``text`` is a simulator (``pybullet``, ``mujoco``: the run's scenario there), a
-    built-in robot (``g1``, ``talos``), ``seed:N`` (the run's scenario with other
-    draws), or a preset / scenario file (its disturbances, simulator and robot, with
-    the run's weight space).
+    built-in robot (``g1``, ``talos``) or a robot TOML file (one with a ``urdf``),
+    ``seed:N`` (the run's scenario with other draws), or a preset / scenario file (its
+    disturbances, simulator and robot, with the run's weight space).
 
     Raises:
         TuneError: none of these (the message lists the valid forms).
@@ -219,6 +219,8 @@ def resolve_target(scenario: Scenario, text: str) -> Scenario:
         return scenario.replace(backend=Simulator(text))
     if text in robots.ROBOTS:
         return scenario.replace(robot=text)
+    if text.lower().endswith(".toml") and robots.looks_like_robot_toml(text):
+        return scenario.replace(robot=robots.resolve_name(text))
     if text.startswith("seed:"):
         try:
             seed = int(text[5:])
@@ -237,8 +239,8 @@ def resolve_target(scenario: Scenario, text: str) -> Scenario:
         raise TuneError(
             f"unknown --to {text!r}{hint}; valid: a simulator "
             f"({', '.join(s.value for s in Simulator)}), "
-            f"a robot ({', '.join(robots.ROBOTS)}), seed:N, a preset ({', '.join(PRESETS)}) "
-            "or a scenario TOML file"
+            f"a robot ({', '.join(robots.ROBOTS)}, or a robot TOML file), seed:N, a preset "
+            f"({', '.join(PRESETS)}) or a scenario TOML file"
         )
     return load_scenario(text).replace(weights=scenario.weights)
 

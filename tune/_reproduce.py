@@ -115,7 +115,7 @@ class ReproduceSettings:
     """What a reproduction runs (everything that defines its results).
 
     Attributes:
-        robot: a built-in `robots.load` name.
+        robot: a `robots.load` name or robot TOML file (absolute: a resume compares it).
         simulator: the simulator of every episode.
         scenarios: which of the paper's scenarios 1, 2, 3 to run.
         quick: few calls (at most `QUICK_CALLS` per BO case, three push times): a first
@@ -140,10 +140,12 @@ class ReproduceSettings:
     def __post_init__(self) -> None:
         import robots
 
-        if not isinstance(self.robot, str) or self.robot not in robots.ROBOTS:
-            raise TuneError(
-                f"unknown robot {self.robot!r}; valid: {', '.join(sorted(robots.ROBOTS))}"
-            )
+        if not isinstance(self.robot, str):
+            raise TuneError(f"robot must be a name or a robot TOML file, got {self.robot!r}")
+        try:
+            robots.resolve_name(self.robot)
+        except robots.RobotError as e:
+            raise TuneError(str(e)) from None
         if not isinstance(self.simulator, Simulator):
             try:
                 object.__setattr__(self, "simulator", Simulator(self.simulator))

@@ -9,7 +9,7 @@ TOML layout (every key optional except ``name`` and ``duration``)::
 
     name = "my-push"
     description = "one line"
-    robot = "g1"
+    robot = "g1"              # or a robot TOML file, relative to this file ("my_robot.toml")
     duration = 9.0            # [s]
     friction = 1.0            # ground friction coefficient in the simulator
     backend = "pybullet"      # or "mujoco"
@@ -614,7 +614,7 @@ class Scenario:
     Attributes:
         name: short name (presets: ``s2-push``, ...).
         description: one line.
-        robot: a `robots.load` name.
+        robot: a `robots.load` name or robot TOML file (in a scenario file, relative to it).
         gait: keyword arguments of `planner.Gait` (step timing, velocity profile, ...);
             empty = the planner's defaults.
         duration: simulated time of one episode. [s]
@@ -959,6 +959,16 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise TuneError(f"{path}: not valid TOML: {e}") from None
     except (OSError, UnicodeDecodeError) as e:
         raise TuneError(f"{path}: cannot read: {e}") from None
+    robot = data.get("robot")
+    if isinstance(robot, str) and robot.lower().endswith(".toml"):
+        # A robot file is relative to the scenario file; stored absolute, so that workers
+        # and a resumed run (in any directory) load the same robot.
+        import robots
+
+        try:
+            data = {**data, "robot": robots.resolve_name(path.parent / robot)}
+        except robots.RobotError as e:
+            raise TuneError(f"{path}: robot: {e}") from None
     return scenario_from_dict(data, source=str(path))
 
 

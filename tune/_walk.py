@@ -68,6 +68,17 @@ class _Deadline:
         return self.inner(t, q, v)
 
 
+def robot_mpc_settings(robot: Any, settings: Any) -> Any:
+    """``settings`` (a `wbc.MPCSettings`) with the robot file's ``locked_joints`` filled in
+    where the settings leave them to the controller's default (built-in robots: as given)."""
+    locked = getattr(robot, "mpc_locked_joints", None)
+    if locked is None or settings.locked_joints is not None:
+        return settings
+    import dataclasses
+
+    return dataclasses.replace(settings, locked_joints=locked)
+
+
 def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Mapping[str, Any]) -> Any:
     if kind is ControllerKind.PD:
         import sim
@@ -99,7 +110,7 @@ def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Mapping[s
             cfg = settings_cls(**settings)
         except TypeError as e:
             raise TuneError(f"controller_settings: {e}") from e
-        return mpc(robot, plan, cfg)
+        return mpc(robot, plan, robot_mpc_settings(robot, cfg))
     if settings:
         raise TuneError("controller_settings given, but wbc has no MPCSettings")
     return mpc(robot, plan)
