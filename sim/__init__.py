@@ -2,10 +2,18 @@
 
 `make_backend` creates a simulator of any `robots.Robot`; `run_episode` closes the loop
 with a `Controller` under scheduled `Push` es and a ground friction, and returns an
-`Episode` log. `PDController` is the baseline that holds the standing pose.
+`Episode` log. `PDController` is the baseline that holds the standing pose. `compare`
+puts the episodes of one closed loop in several simulators side by side.
 """
 
 from ._backend import MASSLESS_LINK_MASS, Backend, make_backend
+from ._compare import (
+    Comparison,
+    EpisodeMetrics,
+    TrajectoryDifference,
+    compare,
+    trajectory_difference,
+)
 from ._episode import (
     BLOW_UP_SPEED,
     FALL_DROP_FRACTION,
@@ -30,15 +38,20 @@ __all__ = [
     "STANCE_FRACTION",
     "Backend",
     "BackendKind",
+    "Comparison",
     "Controller",
     "Episode",
+    "EpisodeMetrics",
     "FallReason",
     "FootContact",
     "PDController",
     "PDGains",
     "Push",
     "SimError",
+    "TrajectoryDifference",
+    "compare",
     "default_fall_height",
     "make_backend",
     "run_episode",
+    "trajectory_difference",
 ]

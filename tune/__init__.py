@@ -13,6 +13,7 @@ risk aggregates (`Aggregate`: mean, CVaR, worst), safe exploration
 """
 
 from ._bo import BayesianOptimizer, SafeBayesianOptimizer
+from ._compare import SimulatorComparison, compare_simulators
 from ._disturbance import (
     Disturbance,
     DisturbanceSpec,
@@ -82,11 +83,13 @@ __all__ = [
     "Scenario",
     "SensorNoiseSpec",
     "Simulator",
+    "SimulatorComparison",
     "TuneError",
     "WalkObjective",
     "WalkResult",
     "WeightSpace",
     "WeightsEvaluation",
+    "compare_simulators",
     "cvar",
     "episode_seed",
     "evaluate_points",

@@ -63,6 +63,7 @@ def run_mpc_episode(
     settings: Any = None,
     progress: Callable[[float, float], None] | None = None,
     replan: Any = None,
+    plan: Any = None,
 ) -> MPCEpisode:
     """plan → `wbc.MPC` → `sim.run_episode`, keeping the controller and the simulator time.
 
@@ -82,6 +83,8 @@ def run_mpc_episode(
         progress: ``progress(t, duration)``, called about a hundred times.
         replan: a `planner.RecedingSettings` to re-plan the LIPM QP online from the
             measured CoM (`tune._replan.Replanning`); None (default) plans once.
+        plan: the `planner.Plan` of ``robot``, ``gait``, ``weights`` and ``mu_max`` if
+            already solved (``compare`` gives every simulator the same one); None: plan.
 
     Raises:
         planner.PlannerError: infeasible plan.
@@ -94,7 +97,8 @@ def run_mpc_episode(
     if not hasattr(wbc, "MPC"):
         raise TuneError("the walking controller wbc.MPC is not available in this build")
     simulator = Simulator(backend) if isinstance(backend, str) else backend
-    plan = planner.plan(robot, gait, weights, mu_max=mu_max)
+    if plan is None:
+        plan = planner.plan(robot, gait, weights, mu_max=mu_max)
     from ._walk import robot_mpc_settings
 
     mpc = wbc.MPC(robot, plan, robot_mpc_settings(robot, settings or wbc.MPCSettings()))

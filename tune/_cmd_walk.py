@@ -8,7 +8,7 @@ import math
 import re
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from ._errors import TuneError
 from ._scenario import Scenario, Simulator
@@ -166,17 +166,11 @@ def replan_settings_from_args(args: argparse.Namespace) -> Any:
     return planner.RecedingSettings(period=period)
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def add_walk_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of one walk (robot, gait, weights, pushes, friction, MPC, re-planning)
+    that ``walk`` and ``compare`` share; the simulator and the outputs are each command's."""
     from ._cmd_plan import add_cadence_arguments, add_weight_arguments
 
-    p = subparsers.add_parser(
-        "walk",
-        help="simulate one walk under the MPC and write its log and figures",
-        description="Plan the paper's walk (step in place, walk at --velocity, step in place) "
-        "with the weights given, track it with the whole-body MPC in the simulator under "
-        "the pushes and the ground friction given, and write DIR/episode.npz, plan.json, "
-        "summary.json, com_velocity.png, footsteps.png and rcof.png.",
-    )
     p.add_argument("--robot", default="g1", help=ROBOT_HELP + " (default: g1)")
     p.add_argument("--velocity", type=float, default=0.5, help="v_des [m/s] (default 0.5)")
     add_weight_arguments(p)
@@ -194,7 +188,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="a push on the torso, world frame [N] from START for DURATION [s]; "
                    "repeatable")
     p.add_argument("--friction", type=float, default=1.0, help="ground friction μ (default 1)")
-    p.add_argument("--sim", default="pybullet", help="simulator: pybullet or mujoco")
     p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     add_mpc_arguments(p)
     p.add_argument("--replan", action="store_true",
@@ -203,6 +196,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--replan-period", type=float, default=None, metavar="S",
                    help="with --replan: seconds between re-plans, a multiple of the planner "
                    "knot 0.1 s (default 0.1: every knot; 0.5: every step)")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "walk",
+        help="simulate one walk under the MPC and write its log and figures",
+        description="Plan the paper's walk (step in place, walk at --velocity, step in place) "
+        "with the weights given, track it with the whole-body MPC in the simulator under "
+        "the pushes and the ground friction given, and write DIR/episode.npz, plan.json, "
+        "summary.json, com_velocity.png, footsteps.png and rcof.png.",
+    )
+    add_walk_arguments(p)
+    p.add_argument("--sim", default="pybullet", help="simulator: pybullet or mujoco")
     p.add_argument("--out", type=Path, default=Path("runs/walk"), help="output directory")
     p.add_argument("--no-figures", action="store_true", help="write the log only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -247,13 +253,26 @@ def save_walk_figures(plan: Any, episode: Any, directory: Path, *, dpi: int = 12
     return save_figures(plan, directory, dpi=dpi, measured=measured, fall_time=fall_time)
 
 
-def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+class WalkSetup(NamedTuple):
+    """What the `add_walk_arguments` options ask for, validated (`walk_setup_from_args`)."""
 
-    from ._bench_mpc import run_mpc_episode
+    robot: Any  # robots.Robot
+    gait: Any  # planner.Gait
+    weights: Any  # planner.Weights
+    pushes: list[Any]  # sim.Push
+    settings: Any  # wbc.MPCSettings or None (the defaults)
+    replan: Any  # planner.RecedingSettings or None (plan once)
+
+
+def walk_setup_from_args(args: argparse.Namespace) -> WalkSetup:
+    """The walk the `add_walk_arguments` options describe, validated before anything runs.
+
+    Raises:
+        TuneError: a bad push, friction, duration, robot, MPC or re-planning option.
+        planner.PlannerError: bad weights or gait.
+    """
     from ._cmd_plan import gait_from_args, weights_from_args
 
-    # Validate everything, and plan, before anything is written.
     pushes = [parse_push(text) for text in args.push]
     if not (math.isfinite(args.friction) and args.friction > 0):
         raise TuneError(f"bad --friction {args.friction:g}: the ground's μ must be > 0")
@@ -263,7 +282,6 @@ def run(args: argparse.Namespace) -> int:
         if push.start >= args.duration:
             raise TuneError(f"bad --push {text}: it starts at {push.start:g} s, after the "
                             f"walk's end (--duration {args.duration:g} s)")
-    simulator = parse_simulator(args.sim)
     robot = parse_robot(args.robot)
     weights = weights_from_args(args)
     gait = gait_from_args(args)
@@ -274,6 +292,17 @@ def run(args: argparse.Namespace) -> int:
         if k < 1 or abs(replan.period - k * gait.dt) > 1e-9:
             raise TuneError(f"bad --replan-period {replan.period:g}: must be a whole multiple "
                             f"of the planner knot {gait.dt:g} s (e.g. 0.1 or 0.5)")
+    return WalkSetup(robot, gait, weights, pushes, settings, replan)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ._bench_mpc import run_mpc_episode
+
+    # Validate everything, and plan, before anything is written.
+    simulator = parse_simulator(args.sim)
+    robot, gait, weights, pushes, settings, replan = walk_setup_from_args(args)
 
     with tqdm(total=round(args.duration, 3), unit="s", desc="walk", disable=None,
               file=sys.stderr, bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<"

@@ -20,7 +20,8 @@ from collections.abc import Sequence
 
 #: Subcommands, in the order ``--help`` lists them.
 COMMANDS: tuple[str, ...] = (
-    "plan", "walk", "tune", "evaluate", "transfer", "report", "reproduce", "scenarios", "bench"
+    "plan", "walk", "compare", "tune", "evaluate", "transfer", "report", "reproduce", "scenarios",
+    "bench",
 )
 #: Benchmarks ``robustwalk bench NAME`` knows.
 BENCHES: tuple[str, ...] = ("planner", "sim", "ilqg", "mpc", "tune")
