@@ -209,3 +209,28 @@ def test_the_example_ships_with_the_installed_package(tmp_path):
     assert out.stdout.strip() == "39"
     pyproject = (Path(__file__).parents[1] / "pyproject.toml").read_text()
     assert 'robots = ["examples/*.toml"]' in pyproject
+
+
+def test_the_files_locked_joints_reach_the_mpc_of_every_walk(tmp_path):
+    import dataclasses
+
+    import planner
+    from tune._scenario import ControllerKind
+    from tune._walk import _controller, robot_mpc_settings
+
+    path = tmp_path / "talos_head.toml"
+    start = _GOOD.index("locked_joints = [")
+    end = _GOOD.index("]", start) + 1
+    path.write_text(_GOOD[:start] + 'locked_joints = ["head_1_joint", "head_2_joint"]'
+                    + _GOOD[end:])
+    robot = robots.load(path)
+    settings = wbc.MPCSettings()
+    assert robot_mpc_settings(robot, settings).locked_joints == ("head_1_joint", "head_2_joint")
+    explicit = dataclasses.replace(settings, locked_joints=("head_1_joint",))
+    assert robot_mpc_settings(robot, explicit) is explicit  # the settings' own choice wins
+    assert robot_mpc_settings(robots.load("talos"), settings) is settings  # built-in: as given
+    gait = planner.Gait(velocity=0.0, duration=2.0, t_start_walk=0.0, t_stop_walk=0.0)
+    plan = planner.plan(robot, gait, planner.Weights.uniform(alpha=1.0, beta=0.0, gamma=0.0))
+    mpc = _controller(ControllerKind.MPC, robot, plan, {})
+    assert mpc.robot.locked_joints == ("head_1_joint", "head_2_joint")
+    assert mpc.robot.nu == robot.nu - 2
