@@ -215,6 +215,35 @@ def test_a_long_horizon_on_a_quick_cadence_starts_from_the_better_first_solve(g1
     assert mpc.stats.failures == 0
 
 
+def test_a_stranded_multiple_shooting_resolve_is_counted(g1, monkeypatch):
+    # A multiple-shooting solve that accepts no step returns the warm start's nodes: its
+    # first state is not the measured one (at 1.0 m/s it stayed 0.3 rad and 4-16 rad/s
+    # away for half a second before the fall, no failure counted). It is kept, as
+    # before, and counted in `stranded`.
+    plan = planner.plan(g1, _standing_gait(1.0), WEIGHTS)
+    mpc = wbc.MPC(g1, plan, wbc.MPCSettings(multiple_shooting=True, iterations=1))
+
+    def stuck(problem, xs_init=None, us_init=None, settings=None, **kw):
+        if settings is not None and settings.multiple_shooting and hasattr(xs_init, "K"):
+            settings = dataclasses.replace(settings, max_iterations=0)  # no step taken
+        return _REAL(problem, xs_init, us_init, settings, **kw)
+
+    q, v = g1.q_standing.copy(), np.zeros(g1.nv)
+    mpc.set_dt(1e-3)
+    mpc.reset(0.0, q, v)
+    for tick in range(1, 40):
+        mpc(tick * 1e-3, q, v)
+    assert mpc.stats.stranded == 0
+    monkeypatch.setattr(wbc._mpc, "solve", stuck)
+    pushed = v.copy()
+    pushed[6:] += 0.5  # the measured state is not the shifted prediction's
+    mpc(0.040, q, pushed)
+    assert mpc.stats.stranded == 1 and mpc.stats.failures == 0
+    assert not np.array_equal(mpc.result.xs[0], mpc.problem.x0)
+    mpc(0.041, q, pushed)  # a policy step between re-solves still works
+    assert mpc.stats.stranded == 1
+
+
 def test_multiple_shooting_mpc_stands_and_steps(g1):
     # The FDDP warm start in the loop: standing, then one step, in PyBullet; no failed
     # re-solve (a multiple-shooting re-solve cannot diverge on its warm start).

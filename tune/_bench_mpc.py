@@ -224,6 +224,7 @@ def _timed_walk(robot, gait, weights, args, simulator, settings) -> tuple[MPCEpi
         "iterations": stats.iterations,
         "failures": stats.failures,
         "longest_failure_run": stats.longest_failure_run,
+        "stranded": stats.stranded,
         "late_touchdowns": stats.late_touchdowns,
         "ms_per_solve": 1e3 * stats.solve_time / stats.solves if stats.solves else math.nan,
         "knots": r.controller.settings.knots,

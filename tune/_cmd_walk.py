@@ -344,7 +344,7 @@ def run(args: argparse.Namespace) -> int:
              "longest_failure_run": stats.longest_failure_run,
              "iterations": stats.iterations, "solve_s": stats.solve_time,
              "linearization_s": stats.linearization_time, "policy_s": stats.policy_time,
-             "late_touchdowns": stats.late_touchdowns},
+             "late_touchdowns": stats.late_touchdowns, "stranded": stats.stranded},
         files=[str(f) for f in files],
     )
     if result.replanning is not None:

@@ -209,6 +209,7 @@ class MPCStats:
     linearization_time: float = 0.0  # [s] part of it spent in calc_diff
     policy_time: float = 0.0  # [s] feedback evaluations between solves
     late_touchdowns: int = 0
+    stranded: int = 0  # multiple-shooting re-solves that accepted no step (see `MPC`)
     failure_run: int = 0  # consecutive failed re-solves up to now
     longest_failure_run: int = 0  # the longest such run
 
@@ -626,6 +627,14 @@ class MPC:
                 _log.debug("MPC solve failed at t=%.3f s (%s)", t, e)
                 continue
             if _usable(candidate):
+                # A multiple-shooting solve that accepted no step returns the warm
+                # start's nodes: their first state is not the measured one. It is kept
+                # (its feedback acts on the measured state), and counted: at 1.0 m/s
+                # every re-solve from 3.1 s on was one, 0.3 rad and 4-16 rad/s away,
+                # until the fall. Rolling the shifted policy out from the measured
+                # state instead (single shooting) made 0.7 m/s walks fall.
+                if not np.array_equal(candidate.xs[0], x):
+                    self.stats.stranded += 1
                 return candidate
         return None
 
