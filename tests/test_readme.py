@@ -44,6 +44,8 @@ def _fill(template: str) -> str:
     """A table row's command with each ``A|B`` alternative its first, optional groups
     kept and placeholders replaced."""
     s = template.replace("\\|", "|")
+    # A bracket of prose (``[walk's options]``) stands for options shown elsewhere.
+    s = re.sub(r"\[(?!-)[^\[\]]*\]", " ", s)
     # [--a X | --b Y] keeps the first; then a|b|c keeps a.
     s = re.sub(r"\[([^\[\]]*?)\s\|\s[^\[\]]*\]", r"[\1]", s)
     s = re.sub(r"(\S+?)(?:\|[^\s\]]+)+", r"\1", s)

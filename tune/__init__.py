@@ -15,6 +15,7 @@ safe exploration (`SafeBayesianOptimizer`), `evaluate_weights` and `transfer`.
 """
 
 from ._bo import BayesianOptimizer, SafeBayesianOptimizer
+from ._compare import SimulatorComparison, compare_simulators
 from ._disturbance import (
     Disturbance,
     DisturbanceSpec,
@@ -83,11 +84,13 @@ __all__ = [
     "Scenario",
     "SensorNoiseSpec",
     "Simulator",
+    "SimulatorComparison",
     "TuneError",
     "WalkObjective",
     "WalkResult",
     "WeightSpace",
     "WeightsEvaluation",
+    "compare_simulators",
     "cvar",
     "episode_seed",
     "evaluate_points",

@@ -238,4 +238,14 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise TuneError(f"{path}: not valid TOML: {e}") from None
     except (OSError, UnicodeDecodeError) as e:
         raise TuneError(f"{path}: cannot read: {e}") from None
+    robot = data.get("robot")
+    if isinstance(robot, str) and robot.lower().endswith(".toml"):
+        # A robot file is relative to the scenario file; stored absolute, so that workers
+        # and a resumed run (in any directory) load the same robot.
+        import robots
+
+        try:
+            data = {**data, "robot": robots.resolve_name(path.parent / robot)}
+        except robots.RobotError as e:
+            raise TuneError(f"{path}: robot: {e}") from None
     return scenario_from_dict(data, source=str(path))

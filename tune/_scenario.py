@@ -496,7 +496,7 @@ class Scenario:
     Attributes:
         name: short name (presets: ``s2-push``, ...).
         description: one line.
-        robot: a `robots.load` name.
+        robot: a `robots.load` name or robot TOML file (in a scenario file, relative to it).
         gait: the `planner.Gait` (step timing, velocity profile, ...); a mapping of its
             fields is converted (and checked) on construction, as a TOML ``[gait]`` table.
         duration: simulated time of one episode. [s]

@@ -74,9 +74,21 @@ class _Deadline:
         return self.inner(t, q, v)
 
 
+def robot_mpc_settings(robot: Any, settings: Any) -> Any:
+    """``settings`` (a `wbc.MPCSettings`) with the robot file's ``locked_joints`` filled in
+    where the settings leave them to the controller's default (built-in robots: as given)."""
+    locked = getattr(robot, "mpc_locked_joints", None)
+    if locked is None or settings.locked_joints is not None:
+        return settings
+    import dataclasses
+
+    return dataclasses.replace(settings, locked_joints=locked)
+
+
 def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Any) -> Any:
     """The controller of ``kind`` on ``plan``; ``settings`` is a `wbc.MPCSettings` or the
-    keyword arguments of one (a ``weights`` table overrides the robot's default weights)."""
+    keyword arguments of one (a ``weights`` table overrides the robot's default weights);
+    a robot file's locked joints fill in what the settings leave open."""
     if kind is ControllerKind.PD:
         import sim
 
@@ -88,7 +100,7 @@ def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Any) -> A
     import wbc
 
     if isinstance(settings, wbc.MPCSettings):
-        return wbc.MPC(robot, plan, settings)
+        return wbc.MPC(robot, plan, robot_mpc_settings(robot, settings))
     settings = dict(settings or {})
     weights = settings.get("weights")
     if isinstance(weights, Mapping):  # a TOML table: overrides of the robot's defaults
@@ -99,7 +111,7 @@ def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Any) -> A
         cfg = wbc.MPCSettings(**settings)
     except TypeError as e:
         raise TuneError(f"controller_settings: {e}") from e
-    return wbc.MPC(robot, plan, cfg)
+    return wbc.MPC(robot, plan, robot_mpc_settings(robot, cfg))
 
 
 def run_walk(
@@ -120,6 +132,7 @@ def run_walk(
     replan: Any = None,
     disturbance: Any = None,
     progress: Callable[[float, float], None] | None = None,
+    plan: Any = None,
 ) -> WalkResult:
     """Plan a walk with ``weights``, close the loop with the controller, simulate it.
 
@@ -149,6 +162,8 @@ def run_walk(
             sensor noise the controller reads through; its pushes and friction are not
             used here (pass them as ``pushes`` and ``friction``). None: no such error.
         progress: ``progress(t, duration)``, called about a hundred times.
+        plan: the `planner.Plan` of ``robot``, ``gait``, ``weights`` and ``mu_max`` if
+            already solved (``compare`` gives every simulator the same one); None: plan.
 
     Returns:
         The plan, the controller and the episode (`WalkResult`).
@@ -166,7 +181,8 @@ def run_walk(
         robot = robots.load(robot)
     kind = ControllerKind(controller) if isinstance(controller, str) else controller
     simulator = Simulator(backend) if isinstance(backend, str) else backend
-    plan = planner.plan(robot, gait, weights, mu_max=mu_max)
+    if plan is None:
+        plan = planner.plan(robot, gait, weights, mu_max=mu_max)
     tracker = _controller(kind, robot, plan, controller_settings)
     ctrl = replanning = None
     if replan is not None:

@@ -1,5 +1,6 @@
 """Argument parsing shared by the commands and the benchmarks: weights, gait and cadence,
-pushes, robot and simulator names, the MPC's and the re-planner's options, integers.
+pushes, robot and simulator names, the MPC's and the re-planner's options, integers, and
+the options of one walk that ``walk`` and ``compare`` share.
 
 Every parser raises `TuneError` (a one-line user error, exit code 2) or, as an argparse
 ``type``, `argparse.ArgumentTypeError`, naming the option, the value and what is valid.
@@ -10,7 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
-from typing import Any
+from typing import Any, NamedTuple
 
 from .._errors import TuneError
 from .._scenario import Simulator
@@ -156,13 +157,48 @@ def parse_push(text: str) -> Any:
     return sim.Push(force=(fx, fy, fz), start=start, duration=duration)
 
 
-def parse_robot(name: str) -> Any:
-    """The built-in robot ``name``, or a `TuneError` listing the valid names."""
+#: The ``--robot`` help of every command.
+ROBOT_HELP = "built-in robot (g1, talos) or a robot TOML file, e.g. robots/examples/talos.toml"
+
+
+def robot_argument(text: str) -> str:
+    """A ``--robot`` value in canonical form: a built-in name, or a robot TOML file's
+    absolute path (what a scenario stores and worker processes load).
+
+    Raises:
+        TuneError: neither (the message lists the valid names), or no such file.
+    """
     import robots
 
-    if name not in robots.ROBOTS:
-        raise TuneError(f"unknown --robot {name!r}; valid: {', '.join(sorted(robots.ROBOTS))}")
-    return robots.load(name)
+    try:
+        return robots.resolve_name(text)
+    except robots.RobotError as e:
+        if str(text).lower().endswith(".toml"):
+            raise TuneError(f"bad --robot {text!r}: {e}") from None
+        raise TuneError(
+            f"unknown --robot {text!r}; valid: {', '.join(sorted(robots.ROBOTS))}, "
+            "or a robot TOML file (a path ending in .toml)"
+        ) from None
+
+
+def robot_type(text: str) -> str:
+    """`robot_argument` as an argparse ``type=`` (a bad name exits 2 with the usage)."""
+    try:
+        return robot_argument(text)
+    except TuneError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def parse_robot(name: str) -> Any:
+    """The robot ``--robot name`` names (see `robot_argument`), loaded.
+
+    Raises:
+        TuneError: an unknown name or a missing file.
+        robots.RobotError: a robot file with a bad field (naming file and field).
+    """
+    import robots
+
+    return robots.load(robot_argument(name))
 
 
 def parse_simulator(name: str) -> Simulator:
@@ -268,3 +304,73 @@ def format_weights(weights: dict) -> str:
     """``"beta = 70, gamma = 30"``: a weight vector as the commands print it."""
     return ", ".join(f"{k} = {v:.4g}" for k, v in weights.items())
 
+
+def add_walk_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of one walk (robot, gait, weights, pushes, friction, MPC, re-planning)
+    that ``walk`` and ``compare`` share; the simulator and the outputs are each command's."""
+    p.add_argument("--robot", default="g1", help=ROBOT_HELP + " (default: g1)")
+    p.add_argument("--velocity", type=float, default=DEFAULT_VELOCITY,
+                   help=f"v_des [m/s] (default {DEFAULT_VELOCITY:g})")
+    add_weight_arguments(p)
+    p.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit (0.4)")
+    p.add_argument("--duration", type=float, default=10.0, help="walk duration [s] (10)")
+    p.add_argument("--t-start", type=float, default=None,
+                   help="start walking at [s] (default min(2, duration / 5))")
+    p.add_argument("--t-stop", type=float, default=None,
+                   help="stop walking at [s] (default duration − t-start)")
+    p.add_argument("--velocity-ramp", type=float, default=0.0, metavar="S",
+                   help="ramp the reference velocity up over S seconds from the start of the "
+                   "walk (and down after its stop); default 0, the paper's step")
+    add_cadence_arguments(p)
+    p.add_argument("--push", action="append", default=[], metavar="FX,FY,FZ@START:DURATION",
+                   help="a push on the torso, world frame [N] from START for DURATION [s]; "
+                   "repeatable")
+    p.add_argument("--friction", type=float, default=1.0, help="ground friction μ (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    add_mpc_arguments(p)
+    p.add_argument("--replan", action="store_true",
+                   help="re-plan the LIPM QP online from the measured CoM (receding window, "
+                   "planner.RecedingSettings); default: plan once, as the paper")
+    p.add_argument("--replan-period", type=float, default=None, metavar="S",
+                   help="with --replan: seconds between re-plans, a multiple of the planner "
+                   "knot 0.1 s (default 0.1: every knot; 0.5: every step)")
+
+
+class WalkSetup(NamedTuple):
+    """What the `add_walk_arguments` options ask for, validated (`walk_setup_from_args`)."""
+
+    robot: Any  # robots.Robot
+    gait: Any  # planner.Gait
+    weights: Any  # planner.Weights
+    pushes: list[Any]  # sim.Push
+    settings: Any  # wbc.MPCSettings or None (the defaults)
+    replan: Any  # planner.RecedingSettings or None (plan once)
+
+
+def walk_setup_from_args(args: argparse.Namespace) -> WalkSetup:
+    """The walk the `add_walk_arguments` options describe, validated before anything runs.
+
+    Raises:
+        TuneError: a bad push, friction, duration, robot, MPC or re-planning option.
+        planner.PlannerError: bad weights or gait.
+    """
+    pushes = [parse_push(text) for text in args.push]
+    if not (math.isfinite(args.friction) and args.friction > 0):
+        raise TuneError(f"bad --friction {args.friction:g}: the ground's μ must be > 0")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise TuneError(f"bad --duration {args.duration:g}: must be > 0 s")
+    for text, push in zip(args.push, pushes, strict=True):
+        if push.start >= args.duration:
+            raise TuneError(f"bad --push {text}: it starts at {push.start:g} s, after the "
+                            f"walk's end (--duration {args.duration:g} s)")
+    robot = parse_robot(args.robot)
+    weights = weights_from_args(args)
+    gait = gait_from_args(args)
+    settings = mpc_settings_from_args(args, robot)
+    replan = replan_settings_from_args(args)
+    if replan is not None:
+        k = round(replan.period / gait.dt)
+        if k < 1 or abs(replan.period - k * gait.dt) > 1e-9:
+            raise TuneError(f"bad --replan-period {replan.period:g}: must be a whole multiple "
+                            f"of the planner knot {gait.dt:g} s (e.g. 0.1 or 0.5)")
+    return WalkSetup(robot, gait, weights, pushes, settings, replan)

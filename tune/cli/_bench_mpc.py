@@ -27,6 +27,7 @@ from .._errors import TuneError
 from .._scenario import Simulator
 from ._args import (
     DEFAULT_VELOCITY,
+    ROBOT_HELP,
     add_cadence_arguments,
     add_mpc_arguments,
     add_weight_arguments,
@@ -39,7 +40,7 @@ from ._args import (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
+    parser.add_argument("--robot", default="g1", help=ROBOT_HELP + " (default: g1)")
     parser.add_argument("--sim", default="pybullet",
                         help="simulator: pybullet or mujoco (default: pybullet)")
     parser.add_argument("--velocity", type=float, default=DEFAULT_VELOCITY,
@@ -149,6 +150,7 @@ def _timed_walk(robot, gait, weights, args, simulator, settings) -> tuple[Any, d
         "iterations": stats.iterations,
         "failures": stats.failures,
         "longest_failure_run": stats.longest_failure_run,
+        "stranded": stats.stranded,
         "late_touchdowns": stats.late_touchdowns,
         "ms_per_solve": 1e3 * stats.solve_time / stats.solves if stats.solves else math.nan,
         "knots": r.controller.settings.knots,

@@ -6,12 +6,13 @@ import argparse
 import statistics
 import time
 
-import robots
 import sim
+
+from ._args import ROBOT_HELP, parse_robot
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
+    parser.add_argument("--robot", default="g1", help=ROBOT_HELP + " (default: g1)")
     parser.add_argument("--duration", type=float, default=5.0,
                         help="simulated seconds of the standing episode (default: 5)")
     parser.add_argument("--steps", type=int, default=2000,
@@ -36,7 +37,7 @@ def run(args: argparse.Namespace) -> dict:
     ``rtf_ratio_pybullet_over_mujoco`` are deprecated names of the wall-per-simulated-second
     figures."""
     _check(args)
-    robot = robots.load(args.robot)
+    robot = parse_robot(args.robot)
     out: dict = {"robot": robot.name, "episode_s": args.duration}
     for kind in sim.BackendKind:
         name = kind.value

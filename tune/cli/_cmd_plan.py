@@ -8,16 +8,17 @@ from pathlib import Path
 
 from ._args import (
     DEFAULT_VELOCITY,
+    ROBOT_HELP,
     add_cadence_arguments,
     add_weight_arguments,
     gait_from_args,
+    parse_robot,
+    robot_type,
     weights_from_args,
 )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    import robots
-
     p = subparsers.add_parser(
         "plan",
         help="plan a walk (CoM, ZMP, footsteps) and write plan.json and figures",
@@ -25,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "at --velocity, step in place) and write DIR/plan.json, footsteps.png, "
         "com_velocity.png and rcof.png.",
     )
-    p.add_argument("--robot", choices=sorted(robots.ROBOTS), default="g1", help="robot")
+    p.add_argument("--robot", type=robot_type, default="g1", help=ROBOT_HELP + " (default: g1)")
     p.add_argument("--velocity", type=float, default=DEFAULT_VELOCITY,
                    help=f"v_des [m/s] (default {DEFAULT_VELOCITY:g}, as walk)")
     add_weight_arguments(p)
@@ -53,13 +54,12 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     import planner
-    import robots
 
     # Validate and plan before anything is written.
     weights = weights_from_args(args)
     gait = gait_from_args(args)
     duration = gait.duration
-    robot = robots.load(args.robot)
+    robot = parse_robot(args.robot)
     plan = planner.plan(robot, gait, weights, mu_max=args.mu_max)
 
     out: Path = args.out

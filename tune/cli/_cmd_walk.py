@@ -9,20 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .._errors import TuneError
-from ._args import (
-    DEFAULT_VELOCITY,
-    add_cadence_arguments,
-    add_mpc_arguments,
-    add_weight_arguments,
-    gait_from_args,
-    mpc_settings_from_args,
-    parse_push,
-    parse_robot,
-    parse_simulator,
-    replan_settings_from_args,
-    weights_from_args,
-)
+from ._args import add_walk_arguments, parse_simulator, walk_setup_from_args
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -34,33 +21,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "the pushes and the ground friction given, and write DIR/episode.npz, plan.json, "
         "summary.json, com_velocity.png, footsteps.png and rcof.png.",
     )
-    p.add_argument("--robot", default="g1", help="built-in robot (default: g1)")
-    p.add_argument("--velocity", type=float, default=DEFAULT_VELOCITY,
-                   help=f"v_des [m/s] (default {DEFAULT_VELOCITY:g})")
-    add_weight_arguments(p)
-    p.add_argument("--mu-max", type=float, default=0.4, help="planner friction limit (0.4)")
-    p.add_argument("--duration", type=float, default=10.0, help="walk duration [s] (10)")
-    p.add_argument("--t-start", type=float, default=None,
-                   help="start walking at [s] (default min(2, duration / 5))")
-    p.add_argument("--t-stop", type=float, default=None,
-                   help="stop walking at [s] (default duration − t-start)")
-    p.add_argument("--velocity-ramp", type=float, default=0.0, metavar="S",
-                   help="ramp the reference velocity up over S seconds from the start of the "
-                   "walk (and down after its stop); default 0, the paper's step")
-    add_cadence_arguments(p)
-    p.add_argument("--push", action="append", default=[], metavar="FX,FY,FZ@START:DURATION",
-                   help="a push on the torso, world frame [N] from START for DURATION [s]; "
-                   "repeatable")
-    p.add_argument("--friction", type=float, default=1.0, help="ground friction μ (default 1)")
+    add_walk_arguments(p)
     p.add_argument("--sim", default="pybullet", help="simulator: pybullet or mujoco")
-    p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
-    add_mpc_arguments(p)
-    p.add_argument("--replan", action="store_true",
-                   help="re-plan the LIPM QP online from the measured CoM (receding window, "
-                   "planner.RecedingSettings); default: plan once, as the paper")
-    p.add_argument("--replan-period", type=float, default=None, metavar="S",
-                   help="with --replan: seconds between re-plans, a multiple of the planner "
-                   "knot 0.1 s (default 0.1: every knot; 0.5: every step)")
     p.add_argument("--out", type=Path, default=Path("runs/walk"), help="output directory")
     p.add_argument("--no-figures", action="store_true", help="write the log only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -90,26 +52,8 @@ def run(args: argparse.Namespace) -> int:
     from .._walk import run_walk
 
     # Validate everything, and plan, before anything is written.
-    pushes = [parse_push(text) for text in args.push]
-    if not (math.isfinite(args.friction) and args.friction > 0):
-        raise TuneError(f"bad --friction {args.friction:g}: the ground's μ must be > 0")
-    if not (math.isfinite(args.duration) and args.duration > 0):
-        raise TuneError(f"bad --duration {args.duration:g}: must be > 0 s")
-    for text, push in zip(args.push, pushes, strict=True):
-        if push.start >= args.duration:
-            raise TuneError(f"bad --push {text}: it starts at {push.start:g} s, after the "
-                            f"walk's end (--duration {args.duration:g} s)")
     simulator = parse_simulator(args.sim)
-    robot = parse_robot(args.robot)
-    weights = weights_from_args(args)
-    gait = gait_from_args(args)
-    settings = mpc_settings_from_args(args, robot)
-    replan = replan_settings_from_args(args)
-    if replan is not None:
-        k = round(replan.period / gait.dt)
-        if k < 1 or abs(replan.period - k * gait.dt) > 1e-9:
-            raise TuneError(f"bad --replan-period {replan.period:g}: must be a whole multiple "
-                            f"of the planner knot {gait.dt:g} s (e.g. 0.1 or 0.5)")
+    robot, gait, weights, pushes, settings, replan = walk_setup_from_args(args)
 
     with tqdm(total=round(args.duration, 3), unit="s", desc="walk", disable=None,
               file=sys.stderr, bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<"
@@ -151,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
              "longest_failure_run": stats.longest_failure_run,
              "iterations": stats.iterations, "solve_s": stats.solve_time,
              "linearization_s": stats.linearization_time, "policy_s": stats.policy_time,
-             "late_touchdowns": stats.late_touchdowns},
+             "late_touchdowns": stats.late_touchdowns, "stranded": stats.stranded},
         files=[str(f) for f in files],
     )
     if result.replanning is not None:
