@@ -35,6 +35,7 @@ from typing import Any
 
 from ._errors import RobotError
 from ._robot import Robot, SoleSpec, from_urdf
+from ._share import share_dir
 
 #: Fields of a robot TOML file, in the order the docs list them.
 FIELDS: tuple[str, ...] = (
@@ -99,8 +100,6 @@ def _check_keys(data: Mapping[str, Any], valid: tuple[str, ...], where: str) -> 
 
 
 def _package_dirs(data: Mapping[str, Any], base: Path) -> tuple[Path, ...]:
-    from ._builtin import share_dir
-
     dirs = [base / d for d in _strings(data, "package_dirs")] if "package_dirs" in data else []
     for d in dirs:
         if not d.is_dir():
