@@ -7,6 +7,7 @@ import pytest
 
 import robots
 import wbc
+from wbc._reference import reference_problem
 
 #: Crocoddyl 3.2.1 BoxFDDP's optimal cost on the same problem (measured with the script,
 #: stored to four significant digits; ours: 0.247866).
@@ -15,7 +16,7 @@ CROCODDYL_COST = 0.2479
 
 @pytest.fixture(scope="module")
 def ref():
-    return wbc.reference_problem(robots.load("g1"))
+    return reference_problem(robots.load("g1"))
 
 
 def test_reference_problem_matches_crocoddyl_cost(ref):

@@ -9,7 +9,8 @@ import pytest
 from scipy.optimize import lsq_linear
 
 import wbc
-from wbc import LQStage, Problem, SolverSettings, Status, solve
+from wbc import Problem, SolverSettings, Status, solve
+from wbc._stage import LQStage
 
 EXACT = SolverSettings(reg_init=0.0, reg_min=0.0, max_iterations=1)
 

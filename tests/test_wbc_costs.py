@@ -53,7 +53,7 @@ def test_activation_gradient_and_hessian(activation):
 
 
 def test_augmented_lagrangian_derivatives_with_multipliers():
-    from wbc._costs import AugmentedLagrangian, Barrier
+    from wbc._activations import AugmentedLagrangian, Barrier
 
     a = AugmentedLagrangian(4)
     a.shift[:] = [0.0, 0.3, 2.0, 0.0]
@@ -77,7 +77,7 @@ def test_augmented_lagrangian_derivatives_with_multipliers():
 def test_augmented_lagrangian_meets_the_constraint_where_the_penalty_does_not():
     """min 0.5 (x - 2)² s.t. x <= 1 with penalty ρ = 1: the penalty's minimizer is 1.5;
     the augmented Lagrangian's, after multiplier steps, is 1 (its multiplier 1 = λ*)."""
-    from wbc._costs import AugmentedLagrangian, Barrier
+    from wbc._activations import AugmentedLagrangian, Barrier
 
     def newton(activation, x=0.0):
         for _ in range(20):  # piecewise quadratic: exact in a few steps
@@ -236,7 +236,7 @@ def test_cost_model_names_and_weights():
 @pytest.mark.parametrize("activation", [Quadratic(np.linspace(0.1, 2.0, 70)), SmoothAbs(0.2)])
 def test_structured_gauss_newton_equals_generic(setup, activation):
     """Residuals with structured Jacobians (state, control) assemble J^T a'' J exactly."""
-    from wbc._costs import _add_gauss_newton
+    from wbc._activations import _add_gauss_newton
 
     robot, dyn, x, u, rng = setup
     kin = dyn.kinematics
@@ -286,7 +286,8 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
     """The stacked evaluation (the compiled frame terms and activation kernels) gives the
     sum of the terms' own derivatives, also after terms are switched off and on again
     (no stale rows)."""
-    from wbc._costs import Barrier, ContactWrenchResidual
+    from wbc._activations import Barrier
+    from wbc._residuals import ContactWrenchResidual
 
     robot, dyn, x, u, rng = setup
     nv, nu = robot.nv, dyn.nu
@@ -304,7 +305,7 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
         terms.append(CostTerm(f"{f.side.value}_wrench", wrench, 5.0, Barrier()))
     # An augmented Lagrangian (compiled as a barrier on the shifted residual) and the
     # joint limits (structured, Python) with multipliers.
-    from wbc._costs import AugmentedLagrangian
+    from wbc._activations import AugmentedLagrangian
 
     wrench = ContactWrenchResidual(robot.feet[0].side, 0.5, 0.08, 0.02)
     al = AugmentedLagrangian(wrench.nr)

@@ -1,5 +1,6 @@
-"""iLQG on the G1 reference problem of `wbc.reference_problem` (40 knots × 10 ms, both soles
-in rigid 6D contact, the CoM 5 cm forward; the problem Crocoddyl's BoxFDDP was measured on).
+"""iLQG on the G1 reference problem of `wbc._reference.reference_problem` (40 knots ×
+10 ms, both soles in rigid 6D contact, the CoM 5 cm forward; the problem Crocoddyl's
+BoxFDDP was measured on).
 
 Figures: iterations to convergence, final cost, median time per iteration, per warm
 one-iteration re-solve (previous solution shifted by one knot, x0 = its second state),
@@ -25,11 +26,12 @@ def run(args: argparse.Namespace) -> dict:
 
     import robots
     import wbc
+    from wbc._reference import reference_problem
 
     repeats = int(args.repeats)
     if repeats < 1:
         raise wbc.WBCError(f"--repeats must be >= 1, got {repeats}")
-    ref = wbc.reference_problem(robots.load("g1"))
+    ref = reference_problem(robots.load("g1"))
     p = ref.problem
     xs0, us0 = ref.xs_init, ref.us_init
 

@@ -1,34 +1,17 @@
 """wbc: the whole-body controller's iLQG core (control-limited iLQG on Pinocchio dynamics)."""
 
-from ._boxqp import BoxQPResult, box_qp
-from ._costs import (
+from ._activations import (
     Activation,
     AugmentedLagrangian,
     Barrier,
-    CentroidalAngularMomentumResidual,
-    CoMPositionResidual,
-    CoMVelocityResidual,
-    ContactWrenchResidual,
-    ControlResidual,
-    CostModel,
-    CostTerm,
-    DCMResidual,
-    FramePositionResidual,
-    FrameVelocityResidual,
-    FrameVerticalResidual,
-    JointLimitResidual,
-    JointVelocityResidual,
-    Kinematics,
-    Need,
     Quadratic,
-    RelativeOrientationResidual,
-    Residual,
     SmoothAbs,
-    StateResidual,
 )
+from ._boxqp import BoxQPResult, box_qp
+from ._costs import CostModel, CostTerm
 from ._errors import WBCError
+from ._kinematics import Kinematics, Need
 from ._mpc import (
-    ARM_JOINT_WORDS,
     MPC,
     MPC_WEIGHTS,
     MPCSettings,
@@ -37,14 +20,28 @@ from ._mpc import (
     default_weights,
 )
 from ._multibody import ContactSet, ContactStage, DynamicsSettings, MultibodyDynamics
-from ._reference import ReferenceProblem, reference_problem
+from ._residuals import (
+    CentroidalAngularMomentumResidual,
+    CoMPositionResidual,
+    CoMVelocityResidual,
+    ContactWrenchResidual,
+    ControlResidual,
+    DCMResidual,
+    FramePositionResidual,
+    FrameVelocityResidual,
+    FrameVerticalResidual,
+    JointLimitResidual,
+    JointVelocityResidual,
+    RelativeOrientationResidual,
+    Residual,
+    StateResidual,
+)
 from ._solver import Problem, Result, SolverSettings, Status, WarmStart, shift, solve
-from ._stage import LQStage, StageData, StageModel
+from ._stage import StageData, StageModel
 from ._state import MultibodyState, VectorState
 from ._wholebody import WholeBodyWeights, set_references, whole_body_costs
 
 __all__ = [
-    "ARM_JOINT_WORDS",
     "MPC",
     "MPC_WEIGHTS",
     "Activation",
@@ -68,7 +65,6 @@ __all__ = [
     "JointLimitResidual",
     "JointVelocityResidual",
     "Kinematics",
-    "LQStage",
     "MPCSettings",
     "MPCStats",
     "MultibodyDynamics",
@@ -76,7 +72,6 @@ __all__ = [
     "Need",
     "Problem",
     "Quadratic",
-    "ReferenceProblem",
     "RelativeOrientationResidual",
     "Residual",
     "Result",
@@ -93,7 +88,6 @@ __all__ = [
     "box_qp",
     "default_locked_joints",
     "default_weights",
-    "reference_problem",
     "set_references",
     "shift",
     "solve",

@@ -26,8 +26,9 @@ import numpy as np
 import pinocchio as pin
 
 from . import _kernels
-from ._costs import CostModel, Kinematics, Need
+from ._costs import CostModel
 from ._errors import WBCError
+from ._kinematics import Kinematics, Need
 from ._stage import StageData, StageModel
 from ._state import MultibodyState
 

@@ -13,15 +13,10 @@ import dataclasses
 
 import numpy as np
 
-from ._costs import (
-    CoMPositionResidual,
-    ControlResidual,
-    CostModel,
-    CostTerm,
-    Quadratic,
-    StateResidual,
-)
+from ._activations import Quadratic
+from ._costs import CostModel, CostTerm
 from ._multibody import ContactSet, ContactStage, DynamicsSettings, MultibodyDynamics
+from ._residuals import CoMPositionResidual, ControlResidual, StateResidual
 from ._solver import Problem
 
 HORIZON = 40

@@ -38,29 +38,30 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from ._costs import (
+from ._activations import (
     AugmentedLagrangian,
     Barrier,
+    Quadratic,
+    SmoothAbs,
+)
+from ._costs import CostModel, CostTerm
+from ._errors import WBCError
+from ._multibody import MultibodyDynamics
+from ._residuals import (
     CentroidalAngularMomentumResidual,
     CoMPositionResidual,
     CoMVelocityResidual,
     ContactWrenchResidual,
     ControlResidual,
-    CostModel,
-    CostTerm,
     DCMResidual,
     FramePositionResidual,
     FrameVelocityResidual,
     FrameVerticalResidual,
     JointLimitResidual,
     JointVelocityResidual,
-    Quadratic,
     RelativeOrientationResidual,
-    SmoothAbs,
     StateResidual,
 )
-from ._errors import WBCError
-from ._multibody import MultibodyDynamics
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
