@@ -7,6 +7,7 @@ import pytest
 
 import robots
 import wbc
+from robots import Side
 from wbc import (
     ContactSet,
     ContactStage,
@@ -325,7 +326,8 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
         for t in costs.terms:
             t.weight = 0.0 if t.name in off else weights[t.name]
         stage.calc_diff(data, x, u)
-        total, grad, hess = _term_by_term(costs, dyn.kinematics, x, u, nv, nu, stage.cost_scale)
+        kin = data.dynamics.kinematics  # the knot's own
+        total, grad, hess = _term_by_term(costs, kin, x, u, nv, nu, stage.cost_scale)
         assert data.cost == pytest.approx(stage.cost_scale * total, rel=1e-12), off
         np.testing.assert_allclose(data.Lz, grad, rtol=1e-12, atol=1e-12 * np.abs(grad).max())
         np.testing.assert_allclose(data.Lzz, hess, rtol=1e-12, atol=1e-12 * np.abs(hess).max())
@@ -337,8 +339,28 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
         # The kernel restored the residuals it saw shifted.
         i = [t.name for t in costs.terms].index("wrench_al")
         r = np.zeros(9)
-        costs.terms[i].residual.calc(dyn.kinematics, x, u, r)
+        costs.terms[i].residual.calc(data.dynamics.kinematics, x, u, r)
         np.testing.assert_array_equal(data.costs.r[i], r)
+
+
+def test_each_knot_keeps_its_own_pinocchio_buffers(setup):
+    # Two knots evaluated one after the other: the first one's contact wrenches and
+    # kinematics are still its own afterwards (they lived on the shared dynamics object,
+    # overwritten by the next knot).
+    robot, dyn, x, u, rng = setup
+    left = ContactSet.at(robot, robot.q_standing, (Side.LEFT,))
+    both = ContactSet.at(robot, robot.q_standing, (Side.LEFT, Side.RIGHT))
+    costs = wbc.whole_body_costs(dyn, wbc.WholeBodyWeights(wrench=1.0))
+    a, b = ContactStage(dyn, costs, left, dt=0.01), ContactStage(dyn, costs, both, dt=0.01)
+    da, db = a.create_data(), b.create_data()
+    a.calc_diff(da, x, u)
+    forces, com = da.dynamics.kinematics.forces.copy(), da.dynamics.kinematics.data.com[0].copy()
+    x2 = dyn.state.integrate(x, 0.1 * rng.standard_normal(dyn.state.ndx))
+    b.calc_diff(db, x2, u)
+    assert da.dynamics is not db.dynamics
+    np.testing.assert_array_equal(da.dynamics.kinematics.forces, forces)
+    np.testing.assert_array_equal(da.dynamics.kinematics.data.com[0], com)
+    assert db.dynamics.kinematics.forces.shape == (12,) and forces.shape == (6,)
 
 
 def test_batched_frame_velocity_derivatives_equal_single_frame(setup):

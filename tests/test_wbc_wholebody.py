@@ -35,7 +35,7 @@ def test_whole_body_stage_derivatives_single_stance(robot):
     u = dyn.quasi_static(x, stage.contacts) + rng.standard_normal(dyn.nu)
     data = stage.create_data()
     stage.calc_diff(data, x, u)
-    kin = dyn.kinematics
+    kin = data.dynamics.kinematics  # the knot's own
     assert kin.contact_sides == (Side.LEFT,)
     assert data.costs.values[stage.costs.terms.index(stage.costs["left_wrench"])] > 0
     d2 = stage.create_data()

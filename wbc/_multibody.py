@@ -13,8 +13,11 @@ contact it is ``aba``. Integration is semi-implicit Euler::
 
 The running cost is ``dt * l(x, u)`` (Crocoddyl's Euler convention), the terminal cost
 ``l(x)``. A stage's contact set may change between solves (`ContactStage.set_contacts`)
-without rebuilding anything: the Pinocchio buffers of every contact combination are
-made once per `MultibodyDynamics` and shared by all its stages.
+without rebuilding anything. Each knot's data (`ContactStageData`) owns its Pinocchio
+buffers (`DynamicsData`: a kinematics context and one constrained-dynamics workspace per
+contact combination, made when first needed), so what one knot computed stays readable
+after the others are evaluated; `MultibodyDynamics` keeps one more set for calls made
+outside a knot.
 """
 
 from __future__ import annotations
@@ -25,17 +28,14 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 import pinocchio as pin
 
+from robots import Side
+
 from . import _kernels
 from ._costs import CostModel
 from ._errors import WBCError
 from ._kinematics import Kinematics, Need
 from ._stage import StageData, StageModel
 from ._state import MultibodyState
-
-try:  # robots is our own foundation package; only Side and the Robot's fields are used.
-    from robots import Side
-except ImportError:  # pragma: no cover
-    Side = None
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -128,6 +128,22 @@ class _ContactWorkspace:
             pin.initConstraintDynamics(m, self.data, self.models, self.datas)
 
 
+class DynamicsData:
+    """The Pinocchio buffers of one knot: its `Kinematics` context and a constrained-
+    dynamics workspace per combination of soles in contact (made when first needed)."""
+
+    def __init__(self, dyn: MultibodyDynamics) -> None:
+        self._dyn = dyn
+        self.kinematics = Kinematics(dyn.model, dyn.nu)
+        self._workspaces: dict[tuple, _ContactWorkspace] = {}
+
+    def workspace(self, sides: tuple) -> _ContactWorkspace:
+        ws = self._workspaces.get(sides)
+        if ws is None:
+            ws = self._workspaces[sides] = _ContactWorkspace(self._dyn, sides)
+        return ws
+
+
 class MultibodyDynamics:
     """A robot's contact dynamics, shared by all stages of a problem (buffers made once).
 
@@ -144,42 +160,51 @@ class MultibodyDynamics:
         self.nq, self.nv = self.model.nq, self.model.nv
         self.nu = self.nv - 6
         self.effort_limit = np.array(robot.effort_limit, dtype=float)
-        self.kinematics = Kinematics(self.model, self.nu)
         self.prox = pin.ProximalSettings(1e-12, self.settings.damping, 1)
         self.tau = np.zeros(self.nv)
-        self._workspaces: dict[tuple, _ContactWorkspace] = {}
         self._aba_data = self.model.createData()
+        self._own = DynamicsData(self)  # for calls made outside a knot
 
-    def workspace(self, sides: tuple) -> _ContactWorkspace:
-        ws = self._workspaces.get(sides)
-        if ws is None:
-            ws = self._workspaces[sides] = _ContactWorkspace(self, sides)
-        return ws
+    @property
+    def kinematics(self) -> Kinematics:
+        """The kinematics context of calls made outside a knot (a knot has its own)."""
+        return self._own.kinematics
 
-    def _prepare(self, contacts: ContactSet) -> _ContactWorkspace:
-        ws = self.workspace(contacts.sides)
+    def create_data(self) -> DynamicsData:
+        """Pinocchio buffers for one knot."""
+        return DynamicsData(self)
+
+    def workspace(self, sides: tuple, data: DynamicsData | None = None) -> _ContactWorkspace:
+        return (data or self._own).workspace(sides)
+
+    def _prepare(self, contacts: ContactSet, data: DynamicsData | None) -> _ContactWorkspace:
+        ws = (data or self._own).workspace(contacts.sides)
         if self.settings.baumgarte_kp > 0:
             for c, side in zip(ws.model_list, ws.sides, strict=True):
                 c.joint2_placement = contacts.placements[side]
         return ws
 
-    def acceleration(self, q, v, u, contacts: ContactSet) -> np.ndarray:
-        """Joint acceleration ``a`` (nv,) for torques ``u`` (nu,) on the actuated joints."""
+    def acceleration(
+        self, q, v, u, contacts: ContactSet, data: DynamicsData | None = None
+    ) -> np.ndarray:
+        """Joint acceleration ``a`` (nv,) for torques ``u`` (nu,) on the actuated joints,
+        computed in ``data`` (a knot's buffers; None: the dynamics' own)."""
         tau = self.tau
         tau[6:] = u
-        ws = self._prepare(contacts)
+        ws = self._prepare(contacts, data)
         if ws.nc == 0:
             return pin.aba(self.model, ws.data, q, v, tau)
         return pin.constraintDynamics(
             self.model, ws.data, q, v, tau, ws.models, ws.datas, self.prox
         )
 
-    def derivatives(self, q, v, u, contacts: ContactSet):
+    def derivatives(self, q, v, u, contacts: ContactSet, data: DynamicsData | None = None):
         """``(a, da/dq, da/dv, da/dτ, λ, dλ/dq, dλ/dv, dλ/dτ)``: arrays owned by Pinocchio's
-        data (copy before the next call). λ: sole wrenches (6 nc,) in the sole frames."""
+        data in ``data`` (copy before the next call with the same buffers). λ: sole
+        wrenches (6 nc,) in the sole frames."""
         tau = self.tau
         tau[6:] = u
-        ws = self._prepare(contacts)
+        ws = self._prepare(contacts, data)
         m, d = self.model, ws.data
         if ws.nc == 0:
             a = pin.aba(m, d, q, v, tau)
@@ -221,6 +246,7 @@ class ContactStageData(StageData):
     def __init__(self, stage: ContactStage) -> None:
         super().__init__(stage.nx, stage.ndx, stage.nu)
         self.costs = stage.costs.create_data(stage.dynamics.nv, stage.nu)
+        self.dynamics = stage.dynamics.create_data()  # this knot's Pinocchio buffers
         self.a = np.zeros(stage.dynamics.nv)
         self.forces = np.zeros(12)  # sole wrenches of the contacts, (6 nc,) used
 
@@ -267,9 +293,8 @@ class ContactStage(StageModel):
         if not isinstance(contacts, ContactSet):
             raise WBCError(f"contacts must be a ContactSet, got {type(contacts).__name__}")
         self.contacts = contacts
-        self.dynamics.workspace(contacts.sides)
 
-    def _store_forces(self, kin: Kinematics, derivatives) -> None:
+    def _store_forces(self, kin: Kinematics, ws: _ContactWorkspace, derivatives) -> None:
         """Copy the contact wrenches (and their derivatives in z) for wrench residuals."""
         sides = self.contacts.sides
         kin.contact_sides = sides
@@ -279,7 +304,6 @@ class ContactStage(StageModel):
             kin.dforces = np.zeros((nc, kin.dforces.shape[1]))
         if not nc:
             return
-        ws = self.dynamics.workspace(sides)
         if derivatives is None:
             kin.forces[:] = ws.data.lambda_c
             return
@@ -297,16 +321,16 @@ class ContactStage(StageModel):
         dyn = self.dynamics
         nq = dyn.nq
         q, v = x[:nq], x[nq:]
-        kin = dyn.kinematics
+        kin = data.dynamics.kinematics
         need = self.costs.need
         if not self.terminal:
-            a = dyn.acceleration(q, v, u, self.contacts)
+            a = dyn.acceleration(q, v, u, self.contacts, data.dynamics)
             vn = data.xnext[nq:]
             np.multiply(a, self.dt, out=vn)
             vn += v
             data.xnext[:nq] = pin.integrate(dyn.model, q, vn * self.dt)
             if Need.FORCES in need:
-                self._store_forces(kin, None)
+                self._store_forces(kin, data.dynamics.workspace(self.contacts.sides), None)
         else:
             kin.contact_sides = ()
         kin.compute(q, v, need, False)
@@ -317,13 +341,16 @@ class ContactStage(StageModel):
         dyn = self.dynamics
         nq, nv, dt = dyn.nq, dyn.nv, self.dt
         q, v = x[:nq], x[nq:]
-        kin = dyn.kinematics
+        kin = data.dynamics.kinematics
         need = self.costs.need
         kin.contact_sides = ()
         if not self.terminal:
-            a, a_q, a_v, a_tau, lam, l_q, l_v, l_tau = dyn.derivatives(q, v, u, self.contacts)
+            a, a_q, a_v, a_tau, lam, l_q, l_v, l_tau = dyn.derivatives(
+                q, v, u, self.contacts, data.dynamics
+            )
             if Need.FORCES in need:
-                self._store_forces(kin, (lam, l_q, l_v, l_tau))
+                ws = data.dynamics.workspace(self.contacts.sides)
+                self._store_forces(kin, ws, (lam, l_q, l_v, l_tau))
             vn = data.xnext[nq:]
             np.multiply(a, dt, out=vn)
             vn += v
