@@ -7,6 +7,7 @@ import pytest
 
 import robots
 import wbc
+from robots import Side
 from wbc import (
     ContactSet,
     ContactStage,
@@ -53,7 +54,7 @@ def test_activation_gradient_and_hessian(activation):
 
 
 def test_augmented_lagrangian_derivatives_with_multipliers():
-    from wbc._costs import AugmentedLagrangian, Barrier
+    from wbc._activations import AugmentedLagrangian, Barrier
 
     a = AugmentedLagrangian(4)
     a.shift[:] = [0.0, 0.3, 2.0, 0.0]
@@ -77,7 +78,7 @@ def test_augmented_lagrangian_derivatives_with_multipliers():
 def test_augmented_lagrangian_meets_the_constraint_where_the_penalty_does_not():
     """min 0.5 (x - 2)² s.t. x <= 1 with penalty ρ = 1: the penalty's minimizer is 1.5;
     the augmented Lagrangian's, after multiplier steps, is 1 (its multiplier 1 = λ*)."""
-    from wbc._costs import AugmentedLagrangian, Barrier
+    from wbc._activations import AugmentedLagrangian, Barrier
 
     def newton(activation, x=0.0):
         for _ in range(20):  # piecewise quadratic: exact in a few steps
@@ -236,7 +237,7 @@ def test_cost_model_names_and_weights():
 @pytest.mark.parametrize("activation", [Quadratic(np.linspace(0.1, 2.0, 70)), SmoothAbs(0.2)])
 def test_structured_gauss_newton_equals_generic(setup, activation):
     """Residuals with structured Jacobians (state, control) assemble J^T a'' J exactly."""
-    from wbc._costs import _add_gauss_newton
+    from wbc._activations import _add_gauss_newton
 
     robot, dyn, x, u, rng = setup
     kin = dyn.kinematics
@@ -286,7 +287,8 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
     """The stacked evaluation (the compiled frame terms and activation kernels) gives the
     sum of the terms' own derivatives, also after terms are switched off and on again
     (no stale rows)."""
-    from wbc._costs import Barrier, ContactWrenchResidual
+    from wbc._activations import Barrier
+    from wbc._residuals import ContactWrenchResidual
 
     robot, dyn, x, u, rng = setup
     nv, nu = robot.nv, dyn.nu
@@ -304,7 +306,7 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
         terms.append(CostTerm(f"{f.side.value}_wrench", wrench, 5.0, Barrier()))
     # An augmented Lagrangian (compiled as a barrier on the shifted residual) and the
     # joint limits (structured, Python) with multipliers.
-    from wbc._costs import AugmentedLagrangian
+    from wbc._activations import AugmentedLagrangian
 
     wrench = ContactWrenchResidual(robot.feet[0].side, 0.5, 0.08, 0.02)
     al = AugmentedLagrangian(wrench.nr)
@@ -324,7 +326,8 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
         for t in costs.terms:
             t.weight = 0.0 if t.name in off else weights[t.name]
         stage.calc_diff(data, x, u)
-        total, grad, hess = _term_by_term(costs, dyn.kinematics, x, u, nv, nu, stage.cost_scale)
+        kin = data.dynamics.kinematics  # the knot's own
+        total, grad, hess = _term_by_term(costs, kin, x, u, nv, nu, stage.cost_scale)
         assert data.cost == pytest.approx(stage.cost_scale * total, rel=1e-12), off
         np.testing.assert_allclose(data.Lz, grad, rtol=1e-12, atol=1e-12 * np.abs(grad).max())
         np.testing.assert_allclose(data.Lzz, hess, rtol=1e-12, atol=1e-12 * np.abs(hess).max())
@@ -336,8 +339,28 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
         # The kernel restored the residuals it saw shifted.
         i = [t.name for t in costs.terms].index("wrench_al")
         r = np.zeros(9)
-        costs.terms[i].residual.calc(dyn.kinematics, x, u, r)
+        costs.terms[i].residual.calc(data.dynamics.kinematics, x, u, r)
         np.testing.assert_array_equal(data.costs.r[i], r)
+
+
+def test_each_knot_keeps_its_own_pinocchio_buffers(setup):
+    # Two knots evaluated one after the other: the first one's contact wrenches and
+    # kinematics are still its own afterwards (they lived on the shared dynamics object,
+    # overwritten by the next knot).
+    robot, dyn, x, u, rng = setup
+    left = ContactSet.at(robot, robot.q_standing, (Side.LEFT,))
+    both = ContactSet.at(robot, robot.q_standing, (Side.LEFT, Side.RIGHT))
+    costs = wbc.whole_body_costs(dyn, wbc.WholeBodyWeights(wrench=1.0))
+    a, b = ContactStage(dyn, costs, left, dt=0.01), ContactStage(dyn, costs, both, dt=0.01)
+    da, db = a.create_data(), b.create_data()
+    a.calc_diff(da, x, u)
+    forces, com = da.dynamics.kinematics.forces.copy(), da.dynamics.kinematics.data.com[0].copy()
+    x2 = dyn.state.integrate(x, 0.1 * rng.standard_normal(dyn.state.ndx))
+    b.calc_diff(db, x2, u)
+    assert da.dynamics is not db.dynamics
+    np.testing.assert_array_equal(da.dynamics.kinematics.forces, forces)
+    np.testing.assert_array_equal(da.dynamics.kinematics.data.com[0], com)
+    assert db.dynamics.kinematics.forces.shape == (12,) and forces.shape == (6,)
 
 
 def test_batched_frame_velocity_derivatives_equal_single_frame(setup):
