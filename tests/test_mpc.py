@@ -193,13 +193,17 @@ def test_a_long_horizon_starts_from_the_held_state(g1):
     assert mpc.stats.failures == 0
 
 
-def test_a_long_horizon_on_a_quick_cadence_starts_from_the_better_first_solve(g1):
-    # Stepping in place (2 s) on 0.35 + 0.05 s steps with a 0.8 s horizon, the open-loop
-    # rollout of the quasi-static torques ends at a finite cost of 2.5e301 from which no
-    # step descends; that first solve was kept, every re-solve from it failed (30 in a
-    # row) and G1 fell at 0.61 s while standing. The held-state start is tried too and
-    # the better kept.
-    gait = planner.Gait(velocity=1.0, step_duration=0.35, double_support=0.05, dt=0.05,
+@pytest.mark.parametrize(("single", "double"), [(0.35, 0.05), (0.3, 0.1)])
+def test_a_long_horizon_on_a_quick_cadence_starts_from_the_better_first_solve(
+    g1, single, double
+):
+    # Stepping in place (2 s) with a 0.8 s horizon, the open-loop rollout of the
+    # quasi-static torques ends at a finite cost of 2.5e301 from which no step descends
+    # (0.35 + 0.05 s steps), or at 5.6e5 after its 20 iterations (0.3 + 0.1 s); that
+    # first solve was kept, the re-solves from it failed (30 in a row) and G1 fell at
+    # 0.61 s while standing. The held-state start is tried too and kept when it costs
+    # at most half (here about 4).
+    gait = planner.Gait(velocity=1.0, step_duration=single, double_support=double, dt=0.05,
                         duration=2.0, t_start_walk=2.0, t_stop_walk=2.0)
     plan = planner.plan(g1, gait, planner.Weights.uniform(1.0, 0.0, 0.0))
     settings = wbc.MPCSettings(horizon=0.8, multiple_shooting=True, iterations=3)

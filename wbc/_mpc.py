@@ -462,16 +462,17 @@ class MPC:
         # Each knot starts from the torques that hold the measured pose on its contacts.
         us0 = np.array([self.dynamics.quasi_static(x, st.contacts) for st in self._stages[:-1]])
         result = self._solve(us0, None, self._solver_init)
-        if not _usable(result) or result.status is Status.NO_DESCENT:
-            # The open-loop rollout of those torques diverges over a long horizon (0.8 s
-            # on G1: NaN, or a finite 2.5e301 from which no step descends): start again
-            # from the measured state held at every knot, as the nodes of a
-            # multiple-shooting solve, and keep the better of the two.
-            still = np.tile(x, (self.settings.knots + 1, 1))
-            shooting = dataclasses.replace(self._solver_init, multiple_shooting=True)
-            held = self._solve(us0, still, shooting)
-            if _usable(held) and (not _usable(result) or held.cost < result.cost):
-                result = held
+        # The open-loop rollout of those torques can diverge over a long horizon (0.8 s
+        # on G1: NaN; a finite 2.5e301 from which no step descends; a "converged" 1.2e10
+        # on 0.3 + 0.1 s steps): also start from the measured state held at every knot,
+        # as the nodes of a multiple-shooting solve, and keep that one if it is usable
+        # and at most half the cost (the rollout's solve is kept otherwise: the same
+        # first solve as before on the walks where it was fine).
+        still = np.tile(x, (self.settings.knots + 1, 1))
+        shooting = dataclasses.replace(self._solver_init, multiple_shooting=True)
+        held = self._solve(us0, still, shooting)
+        if _usable(held) and (not _usable(result) or held.cost < 0.5 * result.cost):
+            result = held
         if not _usable(result):
             raise WBCError(f"the MPC's first solve at t = {t:.3f} s diverged (cost {result.cost})")
         self.result = result
