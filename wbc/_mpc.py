@@ -22,15 +22,12 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from robots import Side
+
 from ._errors import WBCError
 from ._multibody import ContactSet, ContactStage, DynamicsSettings, MultibodyDynamics
 from ._solver import Problem, Result, SolverSettings, Status, shift, solve
 from ._wholebody import CONTACT_CONSTRAINTS, WholeBodyWeights, whole_body_costs
-
-try:
-    from robots import Side
-except ImportError:  # pragma: no cover
-    Side = None
 
 _log = logging.getLogger(__name__)
 
