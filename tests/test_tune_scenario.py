@@ -269,7 +269,7 @@ def test_the_documented_example_loads_with_every_key(tmp_path):
                                  link="torso_link"),)
     gait = s.make_gait()
     assert (gait.velocity, gait.t_start_walk, gait.first_swing.value) == (0.4, 1.0, "right")
-    assert s.controller_settings["weights"] == {"joint_limits": 0.0}
+    assert dict(s.controller_settings.weight_overrides) == {"joint_limits": 0.0}
     assert s.random.pushes.force == (10.0, 30.0) and s.random.sensor_noise.v == 0.01
     assert s.weights.tuned == ("beta", "gamma") and s.weights.fixed == {"alpha": 1.0}
     # And the table of keys names every top-level key a scenario file takes.
@@ -286,3 +286,40 @@ def test_plan_and_walk_default_to_the_same_speed():
     walk = parser.parse_args(["walk"])
     bench = parser.parse_args(["bench", "mpc"])
     assert plan.velocity == walk.velocity == bench.velocity == 0.5
+
+
+def test_controller_settings_are_the_mpcs_own_type_and_write_back_what_was_set(tmp_path):
+    import wbc
+
+    toml = tmp_path / "c.toml"
+    toml.write_text(
+        'name = "c"\nduration = 1.0\ncalls = 1\n[controller_settings]\niterations = 3\n'
+        "multiple_shooting = true\nhorizon = 0.8\n[controller_settings.weights]\n"
+        "wrench = 1.0\njoint_limits = 1e4\n"
+    )
+    s = tune.load_scenario(toml)
+    cs = s.controller_settings
+    assert isinstance(cs, wbc.MPCSettings)
+    assert (cs.iterations, cs.multiple_shooting, cs.horizon) == (3, True, 0.8)
+    assert dict(cs.weight_overrides) == {"wrench": 1.0, "joint_limits": 1e4}
+    table = s.to_dict()["controller_settings"]
+    assert table == {"horizon": 0.8, "iterations": 3, "multiple_shooting": True,
+                     "weights": {"wrench": 1.0, "joint_limits": 1e4}}
+    again = tmp_path / "again.toml"
+    again.write_text(tune.scenario_to_toml(s))
+    assert tune.load_scenario(again).controller_settings == cs
+    # The defaults write an empty table; the PD controller holds none.
+    assert tune.PRESETS["s2-nominal"].to_dict()["controller_settings"] == {}
+    assert tune.Scenario(name="pd", duration=1.0, controller="pd").controller_settings is None
+    # A Python caller may give the type itself.
+    given = wbc.MPCSettings(iterations=2)
+    assert tune.Scenario(name="t", duration=1.0, controller_settings=given).controller_settings is given
+
+
+def test_mpc_weight_overrides_name_a_bad_field_and_the_valid_ones():
+    import wbc
+
+    with pytest.raises(wbc.WBCError, match=r"unknown whole-body weight 'wrnch'; valid: .*wrench"):
+        wbc.MPCSettings(weight_overrides={"wrnch": 1.0})
+    with pytest.raises(wbc.WBCError, match="wrench must be finite and >= 0"):
+        wbc.MPCSettings(weight_overrides={"wrench": -1.0})

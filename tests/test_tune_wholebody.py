@@ -228,16 +228,20 @@ def test_a_point_applies_to_the_mpc_settings_over_the_robots_default_weights():
     point["mpc.iterations"] = 2.0000000001  # a float from the store rounds to the integer
     objective = tune.WalkObjective(s)
     settings = objective.controller_settings(point)
-    assert settings["iterations"] == 2 and isinstance(settings["iterations"], int)
+    assert isinstance(settings, wbc.MPCSettings)
+    assert settings.iterations == 2 and isinstance(settings.iterations, int)
     base = wbc.default_weights(robots.load("g1"))
-    assert settings["weights"] == dataclasses.replace(base, com=2500.0, wrench=1.0, torque=0.03)
+    assert settings.resolve_weights(robots.load("g1")) == dataclasses.replace(
+        base, com=2500.0, wrench=1.0, torque=0.03
+    )
     # Talos: the untuned weights are Talos' own defaults (rescaled), the tuned ones as given.
     talos = robots.load("talos")
-    weights = ctl.apply({}, {"wbc.com": 2500.0}, talos)["weights"]
+    weights = ctl.apply(None, {"wbc.com": 2500.0}).resolve_weights(talos)
     assert weights == dataclasses.replace(wbc.default_weights(talos), com=2500.0)
     assert weights.torque == pytest.approx(wbc.default_weights(talos).torque, rel=1e-12)
     # Planner-only scenarios hand their controller settings through untouched.
-    assert tune.WalkObjective(tune.PRESETS["s2-nominal"]).controller_settings({}) == {}
+    plain = tune.PRESETS["s2-nominal"]
+    assert tune.WalkObjective(plain).controller_settings({}) is plain.controller_settings
 
 
 # -- optimizer, store, resume, report ---------------------------------------------------

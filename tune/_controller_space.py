@@ -147,31 +147,31 @@ def check_value(name: str, value: float) -> str | None:
     return None
 
 
-def apply(settings: Mapping[str, Any], values: Mapping[str, float], robot: Any) -> dict[str, Any]:
-    """The controller settings (`wbc.MPCSettings` keyword arguments) with a point's
-    controller values put in.
+def apply(settings: Any, values: Mapping[str, float], robot: Any = None) -> Any:
+    """The controller settings (a `wbc.MPCSettings`) with a point's controller values
+    put in.
 
     Args:
-        settings: the scenario's ``controller_settings``.
+        settings: the scenario's ``controller_settings`` (`wbc.MPCSettings`; None: the
+            defaults).
         values: {controller name: value} (tuned and fixed ones).
-        robot: the `robots.Robot` walked (sizes the default whole-body weights).
+        robot: unused (the ``wbc.*`` values go into ``weight_overrides``, which the MPC
+            puts over the walked robot's own default weights); kept for callers.
 
     Returns:
-        A new dict; ``weights`` is a `wbc.WholeBodyWeights` if any ``wbc.*`` value is given.
+        A new `wbc.MPCSettings`.
     """
-    out = dict(settings)
+    import wbc
+
+    settings = wbc.MPCSettings() if settings is None else settings
+    fields: dict[str, Any] = {}
     body: dict[str, float] = {}
     for name, value in values.items():
         prefix, _, field = name.partition(".")
         if prefix == "wbc":
             body[field] = float(value)
         else:
-            out[field] = round(value) if field_kind(name) is int else float(value)
+            fields[field] = round(value) if field_kind(name) is int else float(value)
     if body:
-        import wbc
-
-        base = out.get("weights")
-        if base is None:
-            base = wbc.default_weights(robot)
-        out["weights"] = dataclasses.replace(base, **body)
-    return out
+        fields["weight_overrides"] = {**(settings.weight_overrides or {}), **body}
+    return dataclasses.replace(settings, **fields)

@@ -434,19 +434,20 @@ class WalkObjective:
                 evaluation = dataclasses.replace(evaluation, info={**evaluation.info, **extra})
         except TuneError as e:
             return failed(EvalStatus.SIM_ERROR, str(e))
-        body = settings.get("weights")
+        body = getattr(result.controller, "weights", None)
         if any(n.startswith("wbc.") for n in s.weights.controller_names) and body is not None:
             # The whole-body weights the MPC ran with, every field (defaults included).
             info = {**evaluation.info, "wbc_weights": dataclasses.asdict(body)}
             evaluation = dataclasses.replace(evaluation, info=info)
         return evaluation
 
-    def controller_settings(self, weights: Mapping[str, float]) -> dict[str, Any]:
-        """The scenario's controller settings with the point's ``wbc.*`` / ``mpc.*``
-        values put in (`tune._controller_space.apply`); the scenario's own if it has none."""
+    def controller_settings(self, weights: Mapping[str, float]) -> Any:
+        """The scenario's `wbc.MPCSettings` with the point's ``wbc.*`` / ``mpc.*`` values
+        put in (`tune._controller_space.apply`); the scenario's own if it tunes none
+        (None for the PD controller)."""
         s = self.scenario
         if not s.weights.controller_names:
-            return dict(s.controller_settings)
+            return s.controller_settings
         from ._controller_space import apply
 
         return apply(s.controller_settings, s.weights.controller_values(weights), _robot(s.robot))

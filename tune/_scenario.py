@@ -127,6 +127,73 @@ def _check_controller_settings(kind: ControllerKind, settings: Mapping[str, Any]
         )
 
 
+def mpc_settings_from_table(
+    kind: ControllerKind, settings: Any, path: str = "controller_settings"
+) -> Any:
+    """The scenario's ``controller_settings`` as the controller's own type: a
+    `wbc.MPCSettings` for the MPC (its ``weights`` table becomes ``weight_overrides``,
+    overrides of the walked robot's default weights), None for the PD controller.
+
+    Accepts a `wbc.MPCSettings` as it is, or a table (checked as by
+    `_check_controller_settings`: a bad key or value fails with its field path).
+    """
+    import wbc
+
+    if isinstance(settings, wbc.MPCSettings):
+        if kind is ControllerKind.PD:
+            raise _FieldError(path, "the PD controller takes no settings")
+        return settings
+    table = dict(_table(settings if settings is not None else {}, path))
+    _check_controller_settings(kind, table)
+    if kind is ControllerKind.PD:
+        return None
+    weights = table.pop("weights", None)
+    if isinstance(weights, Mapping):
+        table["weight_overrides"] = {k: float(v) for k, v in weights.items()}
+    elif weights is not None:
+        table["weights"] = weights
+    for name in ("locked_joints", "posture_weights"):
+        if isinstance(table.get(name), list):
+            table[name] = tuple(table[name])
+    if isinstance(table.get("dynamics"), Mapping):
+        try:
+            table["dynamics"] = wbc.DynamicsSettings(**table["dynamics"])
+        except (TypeError, ValueError) as e:
+            raise _FieldError(f"{path}.dynamics", str(e)) from None
+    try:
+        return wbc.MPCSettings(**table)
+    except (TypeError, ValueError) as e:
+        raise _FieldError(path, str(e)) from None
+
+
+def mpc_settings_to_table(settings: Any) -> dict[str, Any]:
+    """The TOML table of `mpc_settings_from_table`: the fields that differ from
+    `wbc.MPCSettings()` (so an all-default controller writes an empty table), the
+    weights as one ``weights`` table of overrides."""
+    if settings is None:
+        return {}
+    import wbc
+
+    default = wbc.MPCSettings()
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(settings):
+        value = getattr(settings, f.name)
+        if f.name in ("weights", "weight_overrides") or value == getattr(default, f.name):
+            continue
+        if dataclasses.is_dataclass(value):
+            value = dataclasses.asdict(value)
+        elif isinstance(value, tuple):
+            value = list(value)
+        out[f.name] = value
+    weights: dict[str, float] = {}
+    if settings.weights is not None:
+        weights.update(dataclasses.asdict(settings.weights))
+    weights.update(settings.weight_overrides or {})
+    if weights:
+        out["weights"] = weights
+    return out
+
+
 def _weight_names() -> tuple[str, ...]:
     return WEIGHT_NAMES + tuple(f"{w}_{a}" for w in WEIGHT_NAMES for a in AXES)
 
@@ -504,7 +571,9 @@ class Scenario:
         friction: ground friction coefficient in the simulator.
         backend: the simulator.
         controller: the walking MPC, or PD standing still (baseline, tests).
-        controller_settings: keyword arguments of the controller's settings.
+        controller_settings: the MPC's `wbc.MPCSettings` (given as one, or as the TOML
+            table / keyword mapping it is made from at load; its ``weights`` table
+            overrides the walked robot's default weights); None for the PD controller.
         mu_max: the friction coefficient the planner's friction cone assumes.
         weights: the weight space.
         lambda_: λ of J (eq. 2): weight of the fall penalty φ. [(m/s)² s / m]
@@ -535,7 +604,7 @@ class Scenario:
     friction: float = 1.0
     backend: Simulator = Simulator.PYBULLET
     controller: ControllerKind = ControllerKind.MPC
-    controller_settings: dict[str, Any] = dataclasses.field(default_factory=dict)
+    controller_settings: Any = None
     mu_max: float = 0.4
     weights: WeightSpace = dataclasses.field(
         default_factory=lambda: WeightSpace(tuned=("beta", "gamma"), fixed={"alpha": 1.0})
@@ -582,9 +651,8 @@ class Scenario:
         object.__setattr__(
             self,
             "controller_settings",
-            dict(_table(self.controller_settings, "controller_settings")),
+            mpc_settings_from_table(self.controller, self.controller_settings),
         )
-        _check_controller_settings(self.controller, self.controller_settings)
         object.__setattr__(self, "mu_max", _positive(_number(self.mu_max, "mu_max"), "mu_max"))
         if not isinstance(self.weights, WeightSpace):
             raise _FieldError("weights", f"expected a WeightSpace, got {self.weights!r}")
@@ -616,7 +684,7 @@ class Scenario:
             )
         for name in controller_names:
             field = "weights" if name.startswith("wbc.") else name.partition(".")[2]
-            if field in self.controller_settings:
+            if field in mpc_settings_to_table(self.controller_settings):
                 raise _FieldError(
                     f"controller_settings.{field}",
                     f"also set by the weight space ({name}); give it one role",
@@ -668,7 +736,7 @@ class Scenario:
             "initial_points": self.initial_points,
             "timeout": self.timeout,
             "gait": gait_to_dict(self.gait),
-            "controller_settings": dict(self.controller_settings),
+            "controller_settings": mpc_settings_to_table(self.controller_settings),
             "pushes": [push_to_dict(p) for p in self.pushes],
             "weights": self.weights.to_dict(),
             "objective": self.objective.to_dict(),

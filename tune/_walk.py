@@ -92,26 +92,21 @@ def _controller(kind: ControllerKind, robot: Any, plan: Any, settings: Any) -> A
     if kind is ControllerKind.PD:
         import sim
 
-        if settings:
+        if settings is not None and not (isinstance(settings, Mapping) and not settings):
+            given = sorted(settings) if isinstance(settings, Mapping) else type(settings).__name__
             raise TuneError(
-                f"controller_settings {sorted(settings)} given, but the PD controller takes none"
+                f"controller_settings {given} given, but the PD controller takes none"
             )
         return sim.PDController(robot)
     import wbc
 
-    if isinstance(settings, wbc.MPCSettings):
-        return wbc.MPC(robot, plan, robot_mpc_settings(robot, settings))
-    settings = dict(settings or {})
-    weights = settings.get("weights")
-    if isinstance(weights, Mapping):  # a TOML table: overrides of the robot's defaults
-        import dataclasses
+    if not isinstance(settings, wbc.MPCSettings):
+        # Keyword arguments or a TOML table, converted as a scenario's are (a ``weights``
+        # table overrides the robot's defaults).
+        from ._scenario import mpc_settings_from_table
 
-        settings["weights"] = dataclasses.replace(wbc.default_weights(robot), **weights)
-    try:
-        cfg = wbc.MPCSettings(**settings)
-    except TypeError as e:
-        raise TuneError(f"controller_settings: {e}") from e
-    return wbc.MPC(robot, plan, robot_mpc_settings(robot, cfg))
+        settings = mpc_settings_from_table(kind, settings)
+    return wbc.MPC(robot, plan, robot_mpc_settings(robot, settings))
 
 
 def run_walk(

@@ -18,6 +18,8 @@ import dataclasses
 import logging
 import math
 import time
+import types
+from collections.abc import Mapping
 
 import numpy as np
 import pinocchio as pin
@@ -90,6 +92,9 @@ class MPCSettings:
             than this is treated as swinging (late touch-down). [m]
         weights: the cost weights; None: `default_weights` of the robot (`MPC_WEIGHTS`
             rescaled to its size).
+        weight_overrides: ``{WholeBodyWeights field: value}`` put over ``weights`` (or over
+            the robot's defaults when ``weights`` is None): a scenario's
+            ``[controller_settings.weights]`` table, robot-independent.
         dynamics: contact model of the prediction. The default Baumgarte gains make the
             contact error deadbeat at the 20 ms knots (``kd = 1 / knot_dt``, critically
             damped ``kp = kd² / 4``, towards the planned foothold): with a velocity gain
@@ -133,6 +138,7 @@ class MPCSettings:
     regularization: float = 1e-4  # smallest Q_uu regularization of the iLQG
     touchdown_height: float = 0.02  # [m]
     weights: WholeBodyWeights | None = None
+    weight_overrides: Mapping[str, float] | None = None
     locked_joints: tuple[str, ...] | None = None
     ankle_torque_scale: float | None = None
     contact_constraints: str = "penalty"
@@ -180,10 +186,35 @@ class MPCSettings:
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise WBCError(f"MPC {name} must be an integer >= 1, got {value!r}")
+        if self.weight_overrides is not None:
+            if not isinstance(self.weight_overrides, Mapping):
+                raise WBCError(
+                    "MPC weight_overrides must map WholeBodyWeights fields to values, "
+                    f"got {self.weight_overrides!r}"
+                )
+            valid = [f.name for f in dataclasses.fields(WholeBodyWeights)]
+            unknown = sorted(set(self.weight_overrides) - set(valid))
+            if unknown:
+                raise WBCError(
+                    f"MPC weight_overrides: unknown whole-body weight {unknown[0]!r}; "
+                    f"valid: {', '.join(valid)}"
+                )
+            WholeBodyWeights(**self.weight_overrides)  # the values' checks
+            object.__setattr__(
+                self, "weight_overrides", types.MappingProxyType(dict(self.weight_overrides))
+            )
 
     @property
     def knots(self) -> int:
         return round(self.horizon / self.knot_dt)
+
+    def resolve_weights(self, robot) -> WholeBodyWeights:
+        """The whole-body weights an MPC on ``robot`` runs with: ``weights`` (or the
+        robot's `default_weights`) with ``weight_overrides`` put over them."""
+        weights = self.weights if self.weights is not None else default_weights(robot)
+        if self.weight_overrides:
+            weights = dataclasses.replace(weights, **self.weight_overrides)
+        return weights
 
 
 #: Words that mark a joint as an arm joint (locked by default in the prediction model).
@@ -328,7 +359,7 @@ class MPC:
                     f"prediction model ({len(robot.locked_joints)} joints locked), "
                     f"got {posture_w.size}"
                 )
-        self.weights = weights = s.weights if s.weights is not None else default_weights(robot)
+        self.weights = weights = s.resolve_weights(robot)
         self._contacts_cache: dict[frozenset, ContactSet] = {}
         self._samples: dict[float, object] = {}  # plan samples by time (`_sample`)
         self._samples_plan = plan
