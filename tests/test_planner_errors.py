@@ -174,7 +174,8 @@ def test_plan_command_per_axis_weights_and_json(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["robot"] == "talos" and summary["peak_rcof"] <= 0.4 + 1e-5
     plan = planner.Plan.from_json((out / "plan.json").read_text())
-    assert plan.weights == Weights(alpha=(1, 1), beta=(0, 500), gamma=(10, 0))
+    # The axes not given keep the defaults, the paper's robust weights (β = 70, γ = 30).
+    assert plan.weights == Weights(alpha=(1, 1), beta=(70, 500), gamma=(10, 30))
     assert plan.duration == 6.0
 
 

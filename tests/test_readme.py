@@ -109,3 +109,25 @@ def test_the_optimize_snippet_runs_as_written_and_leaves_nothing(tmp_path, monke
 def test_the_python_snippet_steps_in_place(capsys):
     exec(compile(_snippet("python-snippet"), "README.md", "exec"), {})
     assert capsys.readouterr().out.strip() == "False"
+
+
+def _walk_row() -> str:
+    """The table's ``walk`` command as written, without its optional ``[...]`` options."""
+    section = TEXT.split("## Commands", 1)[1].split("\n## ", 1)[0]
+    row = re.search(r"^\| `(robustwalk walk [^`]+)` \|", section, flags=re.M).group(1)
+    return row.split(" [", 1)[0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["documented", "plain"])
+def test_the_readmes_walks_walk(tmp_path, capsys, which):
+    # The README says both walk the 10 s (they fell within 1.5 s when the example pushed
+    # with 60 N on μ = 0.15 and the plain walk planned β = γ = 0).
+    import json
+
+    cmd = _walk_row() if which == "documented" else "robustwalk walk --out DIR"
+    argv = [*shlex.split(cmd.replace("DIR", str(tmp_path / "w")))[1:], "--json"]
+    assert tune.cli.main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert not summary["fell"], summary
+    assert summary["duration"] == pytest.approx(10.0, abs=0.01)

@@ -313,7 +313,8 @@ def test_controller_settings_are_the_mpcs_own_type_and_write_back_what_was_set(t
     assert tune.Scenario(name="pd", duration=1.0, controller="pd").controller_settings is None
     # A Python caller may give the type itself.
     given = wbc.MPCSettings(iterations=2)
-    assert tune.Scenario(name="t", duration=1.0, controller_settings=given).controller_settings is given
+    typed = tune.Scenario(name="t", duration=1.0, controller_settings=given)
+    assert typed.controller_settings is given
 
 
 def test_mpc_weight_overrides_name_a_bad_field_and_the_valid_ones():

@@ -29,9 +29,11 @@ def default_walk_window(duration: float) -> tuple[float, float]:
 
 
 def add_weight_arguments(
-    p: argparse.ArgumentParser, *, alpha: float = 1.0, beta: float = 0.0, gamma: float = 0.0
+    p: argparse.ArgumentParser, *, alpha: float = 1.0, beta: float = 70.0, gamma: float = 30.0
 ) -> None:
-    """``--alpha/--beta/--gamma`` (both axes) and their ``-x``/``-y`` overrides."""
+    """``--alpha/--beta/--gamma`` (both axes) and their ``-x``/``-y`` overrides. The
+    defaults are the paper's robust weights (β = 70, γ = 30), which the MPC walks on G1
+    at v_des = 0.5 m/s; β = γ = 0 plans a walk it cannot hold (see the README's Status)."""
     for name, default in (("alpha", alpha), ("beta", beta), ("gamma", gamma)):
         p.add_argument(
             f"--{name}",
