@@ -374,6 +374,8 @@ def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
         (["--step-duration", "0.333"], "--step-duration 0.333"),
         (["--double-support", "-0.1"], "--double-support -0.1"),
         (["--lift-height", "0"], "--lift-height 0"),
+        (["--angular-momentum", "-1"], "--angular-momentum -1"),
+        (["--horizon", "0.33"], "horizon=0.33 s"),
     ],
 )
 def test_walk_command_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, bad):
@@ -444,3 +446,26 @@ def test_cadence_options_set_the_gait_and_its_sample_time():
     assert gait(step_duration=0.3).dt == 0.1
     assert gait(step_duration=0.32, double_support=0.08).dt == 0.01
     assert gait(lift_height=0.03).lift_height == 0.03
+
+
+def test_mpc_options_and_the_crouched_robot_file_reach_the_controller():
+    # The command line of the crouched 1.0 m/s walks (README, Status): the robot file,
+    # the horizon and the weights reach the MPC, over the crouched robot's own defaults.
+    import argparse
+
+    import robots
+    from tune.cli._args import add_mpc_arguments, mpc_settings_from_args
+
+    crouched = robots.load(str(robots.EXAMPLES_DIR / "g1_crouched.toml"))
+    g1 = robots.load("g1")
+    assert crouched.com_height == pytest.approx(0.614, abs=1e-3)
+    assert crouched.mass == g1.mass and crouched.nq == g1.nq
+    p = argparse.ArgumentParser()
+    add_mpc_arguments(p)
+    args = p.parse_args(["--horizon", "0.8", "--joint-limits", "1e4", "--angular-momentum", "3",
+                         "--multiple-shooting", "--iterations", "5"])
+    settings = mpc_settings_from_args(args)
+    assert (settings.horizon, settings.knots, settings.iterations) == (0.8, 40, 5)
+    weights = settings.resolve_weights(crouched)
+    assert (weights.joint_limits, weights.angular_momentum) == (1e4, 3.0)
+    assert weights.com == wbc.default_weights(crouched).com

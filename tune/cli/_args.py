@@ -227,6 +227,12 @@ def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--joint-limits", type=float, default=None, metavar="W",
                    help="weight (penalty ρ) of the joint position limits in the prediction "
                    "(default 0: off; 1e4 with --contact-constraints augmented_lagrangian)")
+    p.add_argument("--angular-momentum", type=float, default=None, metavar="W",
+                   help="weight of the centroidal angular momentum in the prediction "
+                   "(default 0: off)")
+    p.add_argument("--horizon", type=float, default=None, metavar="S",
+                   help="prediction horizon, a multiple of the 20 ms knots (default: "
+                   "wbc.MPCSettings, 0.4 s)")
 
 
 def mpc_settings_from_args(args: argparse.Namespace, robot: Any = None) -> Any:
@@ -239,24 +245,34 @@ def mpc_settings_from_args(args: argparse.Namespace, robot: Any = None) -> Any:
     """
     shooting = bool(getattr(args, "multiple_shooting", False))
     constraints = getattr(args, "contact_constraints", None)
-    limits = getattr(args, "joint_limits", None)
-    if args.iterations is None and not shooting and constraints is None and limits is None:
+    overrides = {
+        field: getattr(args, field, None)
+        for field in ("joint_limits", "angular_momentum")
+        if getattr(args, field, None) is not None
+    }
+    horizon = getattr(args, "horizon", None)
+    if (args.iterations is None and not shooting and constraints is None and not overrides
+            and horizon is None):
         return None
     if args.iterations is not None and args.iterations < 1:
         raise TuneError(f"bad --iterations {args.iterations}: must be an integer >= 1")
-    if limits is not None and not (math.isfinite(limits) and limits >= 0):
-        raise TuneError(f"bad --joint-limits {limits:g}: must be a finite weight >= 0")
-    import dataclasses
-
+    for field, value in overrides.items():
+        if not (math.isfinite(value) and value >= 0):
+            flag = "--" + field.replace("_", "-")
+            raise TuneError(f"bad {flag} {value:g}: must be a finite weight >= 0")
     import wbc
 
-    extra = {} if args.iterations is None else {"iterations": args.iterations}
+    extra: dict[str, Any] = {} if args.iterations is None else {"iterations": args.iterations}
     if constraints is not None:
         extra["contact_constraints"] = constraints
-    if limits is not None:
-        base = wbc.default_weights(robot) if robot is not None else wbc.MPC_WEIGHTS
-        extra["weights"] = dataclasses.replace(base, joint_limits=float(limits))
-    return wbc.MPCSettings(multiple_shooting=shooting, **extra)
+    if overrides:  # over the walked robot's own default weights
+        extra["weight_overrides"] = {k: float(v) for k, v in overrides.items()}
+    if horizon is not None:
+        extra["horizon"] = horizon
+    try:
+        return wbc.MPCSettings(multiple_shooting=shooting, **extra)
+    except wbc.WBCError as e:
+        raise TuneError(f"bad MPC option: {e}") from None
 
 
 def replan_settings_from_args(args: argparse.Namespace) -> Any:

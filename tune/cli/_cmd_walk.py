@@ -91,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
              "multiple_shooting": mpc.settings.multiple_shooting,
              "contact_constraints": mpc.settings.contact_constraints,
              "joint_limits": mpc.weights.joint_limits,
+             "angular_momentum": mpc.weights.angular_momentum,
+             "horizon": mpc.settings.horizon,
              "solves": stats.solves, "failures": stats.failures,
              "longest_failure_run": stats.longest_failure_run,
              "iterations": stats.iterations, "solve_s": stats.solve_time,
