@@ -362,6 +362,23 @@ def write_replay_html(robot_name: str, trace: dict[str, np.ndarray], path: str |
 
     import robots
 
+    class _IndexedMeshVisualizer(MeshcatVisualizer):
+        """Binary STL meshes sent as indexed triangle meshes (`_indexed_stl`)."""
+
+        def loadMeshFromFile(self, geometry_object):
+            mesh = _indexed_stl(geometry_object.meshPath, mg)
+            if mesh is None:
+                return super().loadMeshFromFile(geometry_object)
+            # Flat shading, as the STL's own face normals drew it: the normals three.js
+            # would average over the shared vertices smear the hard edges.
+            r, g, b, a = (float(c) for c in geometry_object.meshColor)
+            material = mg.MeshPhongMaterial(
+                color=int(r * 255) * 256**2 + int(g * 255) * 256 + int(b * 255),
+                opacity=a,
+                flatShading=True,
+            )
+            return mg.Mesh(mesh, material)
+
     robot = robots.load(robot_name)
     t = np.asarray(trace["t"], dtype=float)
     q = np.asarray(trace["q"], dtype=float)
@@ -381,7 +398,7 @@ def write_replay_html(robot_name: str, trace: dict[str, np.ndarray], path: str |
     proc = getattr(vis.window, "server_proc", None)
     try:
         # Visual meshes only: the collision geometry would double the file for nothing.
-        viz = MeshcatVisualizer(robot.model, pin.GeometryModel(), visual)
+        viz = _IndexedMeshVisualizer(robot.model, pin.GeometryModel(), visual)
         viz.initViewer(viewer=vis)
         viz.loadViewerModel(rootNodeName=robot.name)
         _draw_plan(vis, trace, mg, mt)
@@ -404,6 +421,27 @@ def write_replay_html(robot_name: str, trace: dict[str, np.ndarray], path: str |
     path = Path(path)
     path.write_text(html)
     return path
+
+
+def _indexed_stl(path: str, mg: Any) -> Any:
+    """A binary STL file as a meshcat indexed triangle mesh (float32 vertices, each shared
+    vertex once, uint32 faces), or None if it is not binary STL. A binary STL stores 50
+    bytes a triangle (three full vertices and a normal), the indexed form about 18: the
+    meshes are most of the replay's size (G1's visual meshes: 14.5 MB of STL)."""
+    if not str(path).lower().endswith(".stl"):
+        return None
+    raw = Path(path).read_bytes()
+    if len(raw) < 84:
+        return None
+    n = int(np.frombuffer(raw, dtype="<u4", count=1, offset=80)[0])
+    if n == 0 or len(raw) != 84 + 50 * n:  # ASCII STL (or a damaged file): meshcat's own
+        return None
+    record = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+    corners = np.frombuffer(raw, dtype=record, count=n, offset=84)["v"].reshape(-1, 3)
+    vertices, faces = np.unique(corners, axis=0, return_inverse=True)
+    return mg.TriangularMeshGeometry(
+        vertices.astype(np.float32), faces.reshape(-1, 3).astype(np.uint32)
+    )
 
 
 def _draw_plan(vis: Any, trace: dict[str, np.ndarray], mg: Any, mt: Any) -> None:
