@@ -252,3 +252,17 @@ def test_optimize_without_out_leaves_nothing_and_returns_planner_weights(tmp_pat
     assert weights.beta == (result.best_weights["beta"],) * 2 and weights.alpha == (1.0, 1.0)
     with pytest.raises(TuneError, match="resume needs the run directory"):
         tune.optimize(_quadratic(), resume=True)
+
+
+def test_a_run_killed_while_creating_its_database_starts_afresh(tmp_path):
+    # Killed inside the creating transaction, SQLite leaves its journal next to the
+    # temporary database; the run directory then held a file and a rerun said "exists
+    # and is not empty" (seen once in about twenty runs of the kill-9 reproduction test).
+    run = tmp_path / "run"
+    run.mkdir()
+    for sidecar in ("", "-journal"):
+        (run / f"run.sqlite.creating{sidecar}").write_bytes(b"partial")
+    result = tune.optimize(_quadratic(), out=run, calls=2, initial_points=2, workers=1)
+    assert len(result.history) == 2
+    assert (run / "run.sqlite").is_file()
+    assert not [p.name for p in run.iterdir() if ".creating" in p.name]

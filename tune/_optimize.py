@@ -283,8 +283,10 @@ def _open_run(
     if scenario is None:
         raise TuneError("optimize needs a scenario (or resume=True with an existing run)")
     if run_dir.is_dir():
-        # A run killed while creating its database leaves only that: start afresh.
-        (run_dir / (DB_NAME + TMP_SUFFIX)).unlink(missing_ok=True)
+        # A run killed while creating its database leaves only that (and SQLite's
+        # journal of it, when killed inside its transaction): start afresh.
+        for sidecar in ("", "-journal", "-wal", "-shm"):
+            (run_dir / (DB_NAME + TMP_SUFFIX + sidecar)).unlink(missing_ok=True)
     if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
         raise TuneError(
             f"run directory {run_dir} exists and is not empty; pass --resume to continue "

@@ -131,7 +131,8 @@ class RunStore:
         """Build the schema and meta under a temporary name, then rename: a database
         that exists is complete, even if the process is killed while creating it."""
         tmp = self.path.with_name(self.path.name + TMP_SUFFIX)
-        tmp.unlink(missing_ok=True)
+        for sidecar in ("", "-journal", "-wal", "-shm"):
+            tmp.with_name(tmp.name + sidecar).unlink(missing_ok=True)
         db = sqlite3.connect(tmp, isolation_level=None)
         try:
             db.executescript(_SCHEMA)
