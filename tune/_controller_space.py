@@ -147,16 +147,16 @@ def check_value(name: str, value: float) -> str | None:
     return None
 
 
-def apply(settings: Any, values: Mapping[str, float], robot: Any = None) -> Any:
+def apply(settings: Any, values: Mapping[str, float]) -> Any:
     """The controller settings (a `wbc.MPCSettings`) with a point's controller values
     put in.
 
     Args:
         settings: the scenario's ``controller_settings`` (`wbc.MPCSettings`; None: the
             defaults).
-        values: {controller name: value} (tuned and fixed ones).
-        robot: unused (the ``wbc.*`` values go into ``weight_overrides``, which the MPC
-            puts over the walked robot's own default weights); kept for callers.
+        values: {controller name: value} (tuned and fixed ones); the ``wbc.*`` ones go
+            into ``weight_overrides``, which the MPC puts over the walked robot's own
+            default weights.
 
     Returns:
         A new `wbc.MPCSettings`.

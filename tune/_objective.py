@@ -450,7 +450,7 @@ class WalkObjective:
             return s.controller_settings
         from ._controller_space import apply
 
-        return apply(s.controller_settings, s.weights.controller_values(weights), _robot(s.robot))
+        return apply(s.controller_settings, s.weights.controller_values(weights))
 
     def _score(self, result: Any, weights: dict[str, float], seed: int, wall: float) -> Evaluation:
         s = self.scenario

@@ -178,7 +178,7 @@ class MultibodyDynamics:
         return (data or self._own).workspace(sides)
 
     def _prepare(self, contacts: ContactSet, data: DynamicsData | None) -> _ContactWorkspace:
-        ws = (data or self._own).workspace(contacts.sides)
+        ws = self.workspace(contacts.sides, data)
         if self.settings.baumgarte_kp > 0:
             for c, side in zip(ws.model_list, ws.sides, strict=True):
                 c.joint2_placement = contacts.placements[side]

@@ -235,10 +235,11 @@ def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
                    "wbc.MPCSettings, 0.4 s)")
 
 
-def mpc_settings_from_args(args: argparse.Namespace, robot: Any = None) -> Any:
+def mpc_settings_from_args(args: argparse.Namespace) -> Any:
     """`wbc.MPCSettings` from the ``add_mpc_arguments`` options (None: the defaults).
 
-    ``robot`` sizes the default whole-body weights when ``--joint-limits`` changes them.
+    Weight options become ``weight_overrides``, which the MPC puts over the walked robot's
+    own default weights.
 
     Raises:
         TuneError: ``--iterations`` below 1, ``--joint-limits`` negative or not finite.
@@ -384,7 +385,7 @@ def walk_setup_from_args(args: argparse.Namespace) -> WalkSetup:
     robot = parse_robot(args.robot)
     weights = weights_from_args(args)
     gait = gait_from_args(args)
-    settings = mpc_settings_from_args(args, robot)
+    settings = mpc_settings_from_args(args)
     replan = replan_settings_from_args(args)
     if replan is not None:
         k = round(replan.period / gait.dt)

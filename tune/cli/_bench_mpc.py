@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> dict:
     robot, simulator = _check(args)
     args.t_start = args.t_stop = None
     gait = gait_from_args(args)
-    settings = mpc_settings_from_args(args, robot)
+    settings = mpc_settings_from_args(args)
     runs = [
         _timed_walk(robot, gait, weights_from_args(args), args, simulator, settings)
         for _ in range(args.repeat)
