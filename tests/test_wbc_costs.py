@@ -308,7 +308,9 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
     # joint limits (structured, Python) with multipliers.
     from wbc._activations import AugmentedLagrangian
 
-    wrench = ContactWrenchResidual(robot.feet[0].side, 0.5, 0.08, 0.02)
+    # With the yaw-torque rows of the surface contact's wrench cone (17 rows).
+    wrench = ContactWrenchResidual(robot.feet[0].side, 0.5, 0.08, 0.02, torsion_mu=0.4)
+    assert wrench.nr == 17
     al = AugmentedLagrangian(wrench.nr)
     al.shift[:] = rng.uniform(0.0, 3.0, wrench.nr)
     terms.append(CostTerm("wrench_al", wrench, 2.0, al))
@@ -338,7 +340,7 @@ def test_cost_model_equals_term_by_term_sum_through_weight_changes(setup):
         assert sum(values[f"{f.side.value}_wrench"] for f in robot.feet) > 0
         # The kernel restored the residuals it saw shifted.
         i = [t.name for t in costs.terms].index("wrench_al")
-        r = np.zeros(9)
+        r = np.zeros(costs.terms[i].residual.nr)
         costs.terms[i].residual.calc(data.dynamics.kinematics, x, u, r)
         np.testing.assert_array_equal(data.costs.r[i], r)
 
@@ -403,3 +405,52 @@ def test_compiled_log3_and_jlog3_equal_pinocchio(angle):
         if angle < 3:  # Jlog3 is singular at pi
             _kernels.jlog3(theta, w, Jl)
             np.testing.assert_allclose(Jl, pin.Jlog3(R), rtol=0, atol=1e-9)
+
+
+def test_wrench_cone_torsion_rows_hold_exactly_the_sums_of_corner_forces():
+    """The yaw-torque rows of `ContactWrenchResidual` (Caron et al. 2015): every wrench that
+    four corner point forces inside the friction pyramid can make satisfies all 17
+    rows, and the pure yaw torque they can make at most, μ (l + w) f_z, is on the
+    boundary: 1 % more violates a row, which the 9 rows without torsion do not see."""
+    from wbc._residuals import ContactWrenchResidual
+
+    l, w, mu = 0.085, 0.025, 0.5
+    plain = ContactWrenchResidual(None, mu, l, w)
+    cone = ContactWrenchResidual(None, mu, l, w, torsion_mu=mu)
+    assert (plain.nr, cone.nr) == (9, 17)
+    np.testing.assert_array_equal(cone.A[:9], plain.A)
+    rng = np.random.default_rng(3)
+    corners = [np.array([sx * l, sy * w, 0.0]) for sx in (1, -1) for sy in (1, -1)]
+    worst = -np.inf
+    for _ in range(2000):
+        wrench = np.zeros(6)
+        for p in corners:
+            fz = rng.uniform(0.0, 100.0)
+            f = np.array([rng.uniform(-mu, mu) * fz, rng.uniform(-mu, mu) * fz, fz])
+            wrench[:3] += f
+            wrench[3:] += np.cross(p, f)
+        worst = max(worst, float((cone.A @ wrench).max()) / wrench[2])
+    assert worst <= 1e-12
+    fz = 400.0
+    for sign in (1.0, -1.0):
+        spin = np.array([0.0, 0.0, fz, 0.0, 0.0, sign * mu * (l + w) * fz])
+        assert (cone.A @ spin).max() == pytest.approx(0.0, abs=1e-9)
+        spin[5] *= 1.01
+        assert (cone.A @ spin).max() > 0.0
+        assert (plain.A @ spin).max() < 0.0
+    with pytest.raises(wbc.WBCError, match="torsion"):
+        ContactWrenchResidual(None, mu, l, w, torsion_mu=-0.1)
+
+
+def test_torsion_friction_weight_builds_the_yaw_rows_into_both_wrench_terms():
+    robot = robots.load("g1")
+    dyn = wbc.MultibodyDynamics(robot)
+    off = wbc.whole_body_costs(dyn, wbc.WholeBodyWeights(wrench=1.0))
+    on = wbc.whole_body_costs(
+        dyn, wbc.WholeBodyWeights(wrench=1.0, torsion_friction=0.5),
+        contact_constraints="augmented_lagrangian",
+    )
+    for side in ("left", "right"):
+        assert off[f"{side}_wrench"].residual.nr == 9
+        assert on[f"{side}_wrench"].residual.nr == 17
+        assert on[f"{side}_wrench"].activation.shift.shape == (17,)

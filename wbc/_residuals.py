@@ -486,19 +486,31 @@ class ContactWrenchResidual(Residual):
     ``±τ_x - w f_z`` (CoP inside the sole of half length ``l``, half width ``w``) and
     ``-f_z`` (unilaterality); (9,). Zero when the sole is not in contact. Use with
     `Barrier`. [N, N m]
+
+    With ``torsion_mu`` > 0 the eight yaw-torque rows of the rectangular sole's contact
+    wrench cone follow (Caron, Pham, Nakamura 2015, with ``μ = torsion_mu``):
+    ``τ_min <= τ_z <= τ_max``, ``τ_min = -μ (l + w) f_z + |w f_x - μ τ_x| + |l f_y - μ τ_y|``,
+    ``τ_max = μ (l + w) f_z - |w f_x + μ τ_x| - |l f_y + μ τ_y|``, each absolute value
+    expanded into its two signs; (17,). Without them the prediction may ask a sole for
+    any yaw torque: at 1.0 m/s G1's stance foot spun on the ground (-4.5 rad/s) under
+    the swing leg's yaw moment while the prediction held it still.
     """
 
-    nr = 9
     need = Need.FORCES
 
-    def __init__(self, side, mu: float, half_length: float, half_width: float) -> None:
+    def __init__(
+        self, side, mu: float, half_length: float, half_width: float, torsion_mu: float = 0.0
+    ) -> None:
         if not (mu > 0 and half_length > 0 and half_width > 0):
             raise WBCError(
                 f"friction coefficient and sole half extents must be positive, got mu={mu!r}, "
                 f"{half_length!r} x {half_width!r} m"
             )
+        if not torsion_mu >= 0:
+            raise WBCError(f"torsion friction coefficient must be >= 0, got {torsion_mu!r}")
         self.side = side
-        A = np.zeros((9, 6))
+        self.nr = 17 if torsion_mu > 0 else 9
+        A = np.zeros((self.nr, 6))
         for row, (i, s) in enumerate([(0, 1), (0, -1), (1, 1), (1, -1)]):
             A[row, i], A[row, 2] = s, -mu
         for row, (i, s, ext) in enumerate(
@@ -507,6 +519,18 @@ class ContactWrenchResidual(Residual):
         ):
             A[row, i], A[row, 2] = s, -ext
         A[8, 2] = -1.0
+        if torsion_mu > 0:
+            m_, X, Y = torsion_mu, half_length, half_width
+            row = 9
+            for tz in (-1.0, 1.0):  # -τ_z <= -τ_min, then τ_z <= τ_max
+                for s1 in (1.0, -1.0):
+                    for s2 in (1.0, -1.0):
+                        # tz τ_z - μ (X + Y) f_z + s1 (Y f_x + tz μ τ_x) + s2 (X f_y + tz μ τ_y)
+                        A[row, 5] = tz
+                        A[row, 2] = -m_ * (X + Y)
+                        A[row, 0], A[row, 3] = s1 * Y, s1 * tz * m_
+                        A[row, 1], A[row, 4] = s2 * X, s2 * tz * m_
+                        row += 1
         self.A = A
 
     def span(self, nv, nu):

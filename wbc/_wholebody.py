@@ -94,6 +94,7 @@ class WholeBodyWeights:
     wrench: float = 0.0
     friction: float = 0.5  # friction coefficient of the pyramid in the wrench penalty
     sole_margin: float = 0.0  # [m] the CoP box of the wrench terms is the sole less this
+    torsion_friction: float = 0.0  # μ of the sole's yaw-torque limits in the wrench terms; 0: none
     joint_limits: float = 0.0
     joint_limit_margin: float = 0.02  # [rad] (or m: prismatic joints)
     angular_momentum: float = 0.0
@@ -251,16 +252,17 @@ def whole_body_costs(
             terms.append(
                 CostTerm(
                     f"{name}_wrench",
-                    ContactWrenchResidual(
+                    wrench := ContactWrenchResidual(
                         foot.side,
                         w.friction,
                         0.5 * foot.length - w.sole_margin,
                         0.5 * foot.width - w.sole_margin,
+                        w.torsion_friction,
                     ),
                     w.wrench,
                     Barrier()
                     if contact_constraints == "penalty"
-                    else AugmentedLagrangian(ContactWrenchResidual.nr),
+                    else AugmentedLagrangian(wrench.nr),
                 )
             )
     terms.append(
