@@ -19,7 +19,7 @@ TEXT = README.read_text()
 PLACEHOLDERS = {
     "DIR": "runs/x", "RUN_DIR": "runs/x", "SCENARIO": "s2-nominal", "S": "1", "N": "2",
     "K": "1", "B": "70", "G": "30", "V": "0.5", "W": "1e4", "M": "0.03", "P": "0.2",
-    "A": "0.2", "ADDR": "local", "NAME": "mpc",
+    "A": "0.2", "ADDR": "local", "NAME": "mpc", "MU": "0.5", "KP,KD": "500,10",
 }
 
 

@@ -233,6 +233,25 @@ def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizon", type=float, default=None, metavar="S",
                    help="prediction horizon, a multiple of the 20 ms knots (default: "
                    "wbc.MPCSettings, 0.4 s)")
+    p.add_argument("--torsion-friction", type=float, default=None, metavar="MU",
+                   help="friction coefficient of the soles' yaw-torque limits in the "
+                   "prediction's contact wrench cone (default 0: no yaw-torque limit)")
+    p.add_argument("--locked-gains", default=None, metavar="KP,KD",
+                   help="PD gains [N m/rad, N m s/rad] holding the joints the prediction "
+                   "keeps rigid (the arms), capped per joint for stability at the "
+                   "simulator rate (default: wbc.MPCSettings, 40,1; 500,10 holds G1's "
+                   "arms as the prediction assumes)")
+
+
+def parse_gains(text: str) -> tuple[float, float]:
+    """``KP,KD`` of ``--locked-gains``, or a `TuneError` naming the value."""
+    try:
+        kp, kd = (float(x) for x in text.split(","))
+    except ValueError:
+        raise TuneError(f"bad --locked-gains {text!r}: expected KP,KD, e.g. 500,10") from None
+    if not (math.isfinite(kp) and math.isfinite(kd) and kp >= 0 and kd >= 0):
+        raise TuneError(f"bad --locked-gains {text!r}: KP and KD must be finite and >= 0")
+    return kp, kd
 
 
 def mpc_settings_from_args(args: argparse.Namespace) -> Any:
@@ -242,25 +261,29 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
     own default weights.
 
     Raises:
-        TuneError: ``--iterations`` below 1, ``--joint-limits`` negative or not finite.
+        TuneError: ``--iterations`` below 1, ``--joint-limits``, ``--angular-momentum``
+            or ``--torsion-friction`` negative or not finite, a bad ``--locked-gains``.
     """
     shooting = bool(getattr(args, "multiple_shooting", False))
     constraints = getattr(args, "contact_constraints", None)
     overrides = {
         field: getattr(args, field, None)
-        for field in ("joint_limits", "angular_momentum")
+        for field in ("joint_limits", "angular_momentum", "torsion_friction")
         if getattr(args, field, None) is not None
     }
     horizon = getattr(args, "horizon", None)
+    gains = getattr(args, "locked_gains", None)
+    if gains is not None:
+        gains = parse_gains(gains)
     if (args.iterations is None and not shooting and constraints is None and not overrides
-            and horizon is None):
+            and horizon is None and gains is None):
         return None
     if args.iterations is not None and args.iterations < 1:
         raise TuneError(f"bad --iterations {args.iterations}: must be an integer >= 1")
     for field, value in overrides.items():
         if not (math.isfinite(value) and value >= 0):
             flag = "--" + field.replace("_", "-")
-            raise TuneError(f"bad {flag} {value:g}: must be a finite weight >= 0")
+            raise TuneError(f"bad {flag} {value:g}: must be finite and >= 0")
     import wbc
 
     extra: dict[str, Any] = {} if args.iterations is None else {"iterations": args.iterations}
@@ -270,6 +293,8 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
         extra["weight_overrides"] = {k: float(v) for k, v in overrides.items()}
     if horizon is not None:
         extra["horizon"] = horizon
+    if gains is not None:
+        extra["locked_kp"], extra["locked_kd"] = gains
     try:
         return wbc.MPCSettings(multiple_shooting=shooting, **extra)
     except wbc.WBCError as e:

@@ -29,6 +29,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _forward_velocity(episode: Any, start: float = 3.0, stop: float = 8.0) -> dict | None:
+    """Mean forward CoM velocity over [start, stop] s of the episode (cut at its end or
+    fall), the paper's S1(a) measure: ``{"from_s", "to_s", "mean"}``, None before ``start``."""
+    import numpy as np
+
+    t = np.asarray(episode.t)
+    inside = (t >= start) & (t <= stop)
+    if not inside.any():
+        return None
+    return {"from_s": start, "to_s": float(min(stop, t[inside][-1])),
+            "mean": float(np.mean(np.asarray(episode.com_vel)[inside, 0]))}
+
+
 def save_walk_figures(plan: Any, episode: Any, directory: Path, *, dpi: int = 120) -> list[Path]:
     """footsteps.png, com_velocity.png and rcof.png: the plan with the measured data."""
     from planner.plots import save_figures
@@ -87,11 +100,14 @@ def run(args: argparse.Namespace) -> int:
                  "gamma": list(weights.gamma)},
         mu_max=args.mu_max,
         sim_s=episode.sim_wall_s,
+        forward_velocity=_forward_velocity(episode),
         mpc={"iterations_per_solve": mpc.settings.iterations,
              "multiple_shooting": mpc.settings.multiple_shooting,
              "contact_constraints": mpc.settings.contact_constraints,
              "joint_limits": mpc.weights.joint_limits,
              "angular_momentum": mpc.weights.angular_momentum,
+             "torsion_friction": mpc.weights.torsion_friction,
+             "locked_gains": [mpc.settings.locked_kp, mpc.settings.locked_kd],
              "horizon": mpc.settings.horizon,
              "solves": stats.solves, "failures": stats.failures,
              "longest_failure_run": stats.longest_failure_run,

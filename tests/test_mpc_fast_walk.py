@@ -1,0 +1,65 @@
+"""The paper's speed: G1 (PyBullet, MuJoCo) and Talos (PyBullet) walk the scenario-1
+profile at v_des = 1.0 m/s with the unweighted plan (alpha = 1, beta = gamma = 0),
+issue 14's acceptance 1.
+
+What it takes, each measured to be needed (docs/DESIGN.md, "Issue 14, fifth session"):
+the crouched G1 (knees at 1.2 rad: 0.4 m steps within the legs' reach), a 0.8 s
+horizon with five multiple-shooting iterations, the contact wrench cone with its
+yaw-torque rows as augmented Lagrangians, the joint limits, arm joints held as stiffly
+as the rigid arms the prediction assumes (the default PD left G1's shoulders at about
+6 N m/rad), the 0.35 + 0.05 s cadence with a 3 cm swing apex and a 1 s ramp.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import planner
+import robots
+import sim
+import wbc
+
+CROUCHED_G1 = Path(__file__).resolve().parents[1] / "robots" / "examples" / "g1_crouched.toml"
+
+#: The controller of the 1.0 m/s walk (also the README's command).
+FAST_WALK = wbc.MPCSettings(
+    horizon=0.8,
+    iterations=5,
+    multiple_shooting=True,
+    contact_constraints="augmented_lagrangian",
+    weight_overrides={"joint_limits": 1e4, "torsion_friction": 0.5},
+    locked_kp=500.0,
+    locked_kd=10.0,
+)
+
+
+#: (robot, simulator, gait options): G1 crouched on the 0.35 + 0.05 s cadence with a 3 cm
+#: apex; Talos as it stands on the default 0.4 + 0.1 s cadence with a 9 cm apex (its
+#: swing foot, toes up, struck the ground early with 3–7 cm; 8 and 10 cm fell too).
+CASES = {
+    "g1-pybullet": (CROUCHED_G1, "pybullet", dict(step_duration=0.35, double_support=0.05,
+                                                  dt=0.05, lift_height=0.03)),
+    "g1-mujoco": (CROUCHED_G1, "mujoco", dict(step_duration=0.35, double_support=0.05,
+                                              dt=0.05, lift_height=0.03)),
+    "talos-pybullet": ("talos", "pybullet", dict(lift_height=0.09)),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_papers_speed_walks_with_the_unweighted_plan(case):
+    name, backend, cadence = CASES[case]
+    robot = robots.load(name)
+    gait = planner.Gait(
+        velocity=1.0, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0, velocity_ramp=1.0,
+        **cadence,
+    )
+    plan = planner.plan(robot, gait, planner.Weights.uniform(alpha=1.0, beta=0.0, gamma=0.0))
+    mpc = wbc.MPC(robot, plan, FAST_WALK)
+    with sim.make_backend(backend, robot) as simulator:
+        episode = sim.run_episode(simulator, mpc, duration=10.0, seed=0)
+    assert not episode.fell, episode.summary()
+    walking = (episode.t >= 3.0) & (episode.t <= 8.0)
+    assert float(np.mean(episode.com_vel[walking, 0])) >= 0.95
+    assert mpc.stats.longest_failure_run <= 5
