@@ -105,7 +105,12 @@ class MPCSettings:
             gravity compensation at the simulator rate instead). None: every joint whose
             name contains one of `ARM_JOINT_WORDS` (the arms: their light links make the
             prediction's 20 ms steps unstable and they barely matter for the LIPM).
-        locked_kp, locked_kd: PD gains of the locked joints.
+        locked_kp, locked_kd: PD gains of the locked joints, capped per joint so that
+            explicit 1 ms steps stay stable (``kd <= 0.5 m_jj / dt``, ``kp <= kd² / m_jj``).
+            The defaults leave G1's shoulders and elbows at 6-29 N m/rad, far softer than
+            the rigid arms the prediction assumes: at 1.0 m/s the arms swung and every
+            walk fell; ``500, 10`` holds them (the 1.0 m/s walks). The defaults are kept
+            for the walks and tunings measured with them.
         ankle_torque_scale: if set, the prediction bounds the ankle pitch / roll torques
             to this fraction of what the sole can transmit (m g times half its length /
             width), a crude stand-in for the CoP limit; None keeps the effort limits.
