@@ -36,7 +36,7 @@ from ._errors import TuneError
 from ._executors import EvaluationPool, PendingEvaluation
 from ._objective import Evaluation, Objective, evaluation_seed, make_objective, scenario_robot
 from ._scenario import ObjectiveKind, Scenario, scenario_from_dict
-from ._store import DB_NAME, TMP_SUFFIX, Record, RunStore
+from ._store import DB_NAME, Record, RunStore, remove_partial_database
 
 __all__ = ["OptimizeResult", "Progress", "evaluate_points", "load_run", "optimize"]
 
@@ -283,10 +283,8 @@ def _open_run(
     if scenario is None:
         raise TuneError("optimize needs a scenario (or resume=True with an existing run)")
     if run_dir.is_dir():
-        # A run killed while creating its database leaves only that (and SQLite's
-        # journal of it, when killed inside its transaction): start afresh.
-        for sidecar in ("", "-journal", "-wal", "-shm"):
-            (run_dir / (DB_NAME + TMP_SUFFIX + sidecar)).unlink(missing_ok=True)
+        # A run killed while creating its database leaves only that: start afresh.
+        remove_partial_database(run_dir / DB_NAME)
     if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
         raise TuneError(
             f"run directory {run_dir} exists and is not empty; pass --resume to continue "

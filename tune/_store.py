@@ -24,6 +24,14 @@ __all__ = ["DB_NAME", "Record", "RunStore"]
 DB_NAME = "run.sqlite"
 #: Suffix of the database while it is being created.
 TMP_SUFFIX = ".creating"
+
+
+def remove_partial_database(db_path: Path) -> None:
+    """Delete what a run killed while creating ``db_path`` leaves: the temporary database
+    and SQLite's files next to it (the journal, when killed inside its transaction)."""
+    tmp = db_path.with_name(db_path.name + TMP_SUFFIX)
+    for sidecar in ("", "-journal", "-wal", "-shm"):
+        tmp.with_name(tmp.name + sidecar).unlink(missing_ok=True)
 #: Status of a proposed evaluation that has not finished (yet).
 PENDING = "pending"
 _SCHEMA = """
@@ -131,8 +139,7 @@ class RunStore:
         """Build the schema and meta under a temporary name, then rename: a database
         that exists is complete, even if the process is killed while creating it."""
         tmp = self.path.with_name(self.path.name + TMP_SUFFIX)
-        for sidecar in ("", "-journal", "-wal", "-shm"):
-            tmp.with_name(tmp.name + sidecar).unlink(missing_ok=True)
+        remove_partial_database(self.path)
         db = sqlite3.connect(tmp, isolation_level=None)
         try:
             db.executescript(_SCHEMA)

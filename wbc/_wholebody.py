@@ -249,16 +249,17 @@ def whole_body_costs(
             CostTerm("control", ControlResidual(dynamics.nu), w.control),
         ]
         for name, foot in feet.items():
+            wrench = ContactWrenchResidual(
+                foot.side,
+                w.friction,
+                0.5 * foot.length - w.sole_margin,
+                0.5 * foot.width - w.sole_margin,
+                w.torsion_friction,
+            )
             terms.append(
                 CostTerm(
                     f"{name}_wrench",
-                    wrench := ContactWrenchResidual(
-                        foot.side,
-                        w.friction,
-                        0.5 * foot.length - w.sole_margin,
-                        0.5 * foot.width - w.sole_margin,
-                        w.torsion_friction,
-                    ),
+                    wrench,
                     w.wrench,
                     Barrier()
                     if contact_constraints == "penalty"
