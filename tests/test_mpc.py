@@ -377,6 +377,7 @@ def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
         (["--angular-momentum", "-1"], "--angular-momentum -1"),
         (["--horizon", "0.33"], "horizon=0.33 s"),
         (["--torsion-friction", "-1"], "--torsion-friction -1"),
+        (["--contact-friction", "0"], "--contact-friction 0"),
         (["--locked-gains", "500"], "--locked-gains '500'"),
         (["--locked-gains", "500,-1"], "--locked-gains '500,-1'"),
     ],
@@ -467,11 +468,12 @@ def test_mpc_options_and_the_crouched_robot_file_reach_the_controller():
     add_mpc_arguments(p)
     args = p.parse_args(["--horizon", "0.8", "--joint-limits", "1e4", "--angular-momentum", "3",
                          "--multiple-shooting", "--iterations", "5", "--torsion-friction",
-                         "0.5", "--locked-gains", "500,10"])
+                         "0.5", "--locked-gains", "500,10", "--contact-friction", "0.15"])
     settings = mpc_settings_from_args(args)
     assert (settings.horizon, settings.knots, settings.iterations) == (0.8, 40, 5)
     assert (settings.locked_kp, settings.locked_kd) == (500.0, 10.0)
     weights = settings.resolve_weights(crouched)
     assert (weights.joint_limits, weights.angular_momentum) == (1e4, 3.0)
     assert weights.torsion_friction == 0.5
+    assert weights.friction == 0.15
     assert weights.com == wbc.default_weights(crouched).com

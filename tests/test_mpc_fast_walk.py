@@ -63,3 +63,21 @@ def test_the_papers_speed_walks_with_the_unweighted_plan(case):
     walking = (episode.t >= 3.0) & (episode.t <= 8.0)
     assert float(np.mean(episode.com_vel[walking, 0])) >= 0.95
     assert mpc.stats.longest_failure_run <= 5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("gamma, walks", [(0.0, False), (30.0, True)])
+def test_on_the_papers_slippery_floor_gamma_30_walks_where_gamma_0_falls(gamma, walks):
+    """S1(c) at the paper's speed, through the ``s1-slip`` preset: μ = 0.15 with the
+    planner at μ_max = 0.4; β = 70, γ = 0 plans a walk that needs more friction than the
+    floor has and falls, γ = 30 walks the 10 s (the MPC's friction pyramid and yaw-torque
+    rows at the floor's μ, as the preset sets them; measured: falls at 2.94 s, walks at
+    0.650 m/s)."""
+    import tune
+
+    scenario = tune.PRESETS["s1-slip"]
+    assert scenario.friction == 0.15 and scenario.mu_max == 0.4
+    assert scenario.gait.velocity == 1.0
+    result = tune.WalkObjective(scenario)({"beta": 70.0, "gamma": gamma}, 0)
+    assert result.status is tune.EvalStatus.OK, result.message
+    assert result.fell is not walks, result.info

@@ -112,7 +112,7 @@ def test_the_sub_runs_follow_the_paper_and_leave_the_presets_alone():
     slip = next(r for r in full if r.path == "s1/slip")
     assert (slip.scenario.friction, slip.scenario.mu_max) == (0.15, 0.4)
     assert all(r.scenario.gait.velocity == 1.0 for r in full)  # the paper's speed
-    assert tune.PRESETS["s2-push"].gait.velocity == 0.5  # presets unchanged
+    assert tune.PRESETS["s2-push"].gait.velocity == 1.0  # the presets' own speed
 
     quick = plan_runs(ReproduceSettings(quick=True, velocity=0.5, duration=4.0))
     assert all(r.calls <= QUICK_CALLS for r in quick if r.number > 1)

@@ -10,7 +10,9 @@ import textwrap
 import numpy as np
 import pytest
 
+import planner
 import tune
+import wbc
 from tune import TuneError
 from tune._bo import BayesianOptimizer, SafeBayesianOptimizer
 from tune._disturbance import DisturbanceSpec, episode_seed
@@ -155,7 +157,9 @@ def test_fixed_presets_are_unchanged():
     r = tune.PRESETS["s2-random"]
     h = tune.PRESETS["s2-random-heldout"]
     assert r.random == h.random and r.seed != h.seed and r.episodes == h.episodes == 8
-    assert r.gait == tune.PRESETS["s2-push"].gait  # the presets' 0.5 m/s
+    # The distributions walk the former presets' 0.5 m/s walk (default cadence and MPC).
+    assert r.gait == planner.Gait(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
+    assert r.robot == "g1" and r.controller_settings == wbc.MPCSettings()
     assert r.random.pushes.force == (20.0, 75.0) and r.random.pushes.direction is None
     assert r.random.pushes.start == (3.0, 7.0) and r.random.friction == (0.1, 0.8)
 

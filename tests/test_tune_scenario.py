@@ -50,6 +50,11 @@ def test_presets_are_the_papers_cases():
     s1 = tune.PRESETS["s1-push"]
     assert s1.pushes[0].force == (0.0, 60.0, 0.0) and s1.pushes[0].start == 4.9
     assert tune.PRESETS["s1-slip"].friction == 0.15
+    # On a slippery floor the MPC's contact model takes the floor's μ (the planner does not).
+    slip = tune.PRESETS["s1-slip"].controller_settings.weight_overrides
+    assert slip["friction"] == slip["torsion_friction"] == 0.15
+    assert tune.PRESETS["s2-slip"].controller_settings.weight_overrides["friction"] == 0.1
+    assert "friction" not in tune.PRESETS["s2-push"].controller_settings.weight_overrides
     s3 = tune.PRESETS["s3-push-slip"]
     assert len(s3.weights.tuned) == 6
     assert s3.weights.bounds["alpha_x"] == (1.0, 100.0)
@@ -62,7 +67,13 @@ def test_presets_are_the_papers_cases():
 def test_every_preset_makes_a_planner_gait_and_weights(name):
     s = tune.PRESETS[name]
     gait = s.make_gait()
-    assert gait.velocity == 0.5 and gait.duration >= s.duration
+    # The paper's 1.0 m/s on G1's paper-speed setup; the disturbance distributions at 0.5.
+    speed = 0.5 if name.startswith("s2-random") else 1.0
+    assert gait.velocity == speed and gait.duration >= s.duration
+    if speed == 1.0:
+        setup = tune.paper_speed("g1")
+        assert s.robot == setup.robot and gait.step_duration == 0.35
+        assert s.controller_settings.horizon == 0.8 and s.controller_settings.locked_kp == 500
     w = s.weights.to_planner(s.weights.start_point())
     assert w.alpha[0] >= 1.0
 
@@ -308,8 +319,10 @@ def test_controller_settings_are_the_mpcs_own_type_and_write_back_what_was_set(t
     again = tmp_path / "again.toml"
     again.write_text(tune.scenario_to_toml(s))
     assert tune.load_scenario(again).controller_settings == cs
-    # The defaults write an empty table; the PD controller holds none.
-    assert tune.PRESETS["s2-nominal"].to_dict()["controller_settings"] == {}
+    # The presets write the paper-speed MPC's table; the defaults an empty one; the PD
+    # controller holds none.
+    assert tune.PRESETS["s2-nominal"].to_dict()["controller_settings"] == tune.PAPER_SPEED_MPC
+    assert tune.PRESETS["s2-random"].to_dict()["controller_settings"] == {}
     assert tune.Scenario(name="pd", duration=1.0, controller="pd").controller_settings is None
     # A Python caller may give the type itself.
     given = wbc.MPCSettings(iterations=2)

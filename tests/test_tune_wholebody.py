@@ -183,7 +183,8 @@ def test_the_joint_preset_tunes_planner_and_whole_body_weights():
     assert s.weights.integer == ("mpc.iterations",)
     assert set(s.weights.log) == {"wbc.com", "wbc.wrench", "wbc.torque"}
     # Same walk as the planner-only preset; its start point is that preset's start with the
-    # MPC's defaults (G1's MPC_WEIGHTS, one iteration), so call 0 is the same evaluation.
+    # MPC's defaults (G1's MPC_WEIGHTS, the paper-speed MPC's five iterations), so call 0
+    # is the same evaluation.
     assert (s.gait, s.duration, s.pushes, s.friction) == (
         plain.gait,
         plain.duration,
@@ -196,8 +197,9 @@ def test_the_joint_preset_tunes_planner_and_whole_body_weights():
         "wbc.com": 1000.0,
         "wbc.wrench": 1.0,
         "wbc.torque": 0.01,
-        "mpc.iterations": 1,
+        "mpc.iterations": 5,
     }
+    assert s.controller_settings == dataclasses.replace(plain.controller_settings, iterations=1)
 
 
 def test_joint_scenarios_round_trip_through_toml_and_dotted_keys_read_back(tmp_path):
@@ -225,13 +227,14 @@ def test_a_point_applies_to_the_mpc_settings_over_the_robots_default_weights():
 
     s = tune.PRESETS["s2-nominal-wbc"]
     point = {**s.weights.start_point(), "wbc.com": 2500.0, "wbc.torque": 0.03}
-    point["mpc.iterations"] = 2.0000000001  # a float from the store rounds to the integer
+    point["mpc.iterations"] = 4.0000000001  # a float from the store rounds to the integer
     objective = tune.WalkObjective(s)
     settings = objective.controller_settings(point)
     assert isinstance(settings, wbc.MPCSettings)
-    assert settings.iterations == 2 and isinstance(settings.iterations, int)
-    base = wbc.default_weights(robots.load("g1"))
-    assert settings.resolve_weights(robots.load("g1")) == dataclasses.replace(
+    assert settings.iterations == 4 and isinstance(settings.iterations, int)
+    robot = robots.load(s.robot)  # G1 crouched; the preset's own overrides stay
+    base = dataclasses.replace(wbc.default_weights(robot), joint_limits=1e4, torsion_friction=0.5)
+    assert settings.resolve_weights(robot) == dataclasses.replace(
         base, com=2500.0, wrench=1.0, torque=0.03
     )
     # Talos: the untuned weights are Talos' own defaults (rescaled), the tuned ones as given.
@@ -307,7 +310,9 @@ def test_the_mpc_of_an_evaluation_gets_the_proposed_whole_body_weights(tmp_path,
     with cf.ThreadPoolExecutor(max_workers=1) as pool:
         result = tune.optimize(s, out=tmp_path / "run", calls=3, initial_points=3, executor=pool)
     assert len(built) == 3 and len(result.history) == 3
-    base = wbc.default_weights(robots.load("g1"))
+    base = dataclasses.replace(
+        wbc.default_weights(robots.load(s.robot)), joint_limits=1e4, torsion_friction=0.5
+    )
     for record, mpc in zip(result.history, built, strict=True):
         w = record.weights  # as read back from run.sqlite
         assert record.status is tune.EvalStatus.OK, record.message

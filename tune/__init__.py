@@ -41,7 +41,7 @@ from ._objective import (
     walk_cost,
 )
 from ._optimize import OptimizeResult, Progress, evaluate_points, load_run, optimize
-from ._presets import PRESETS, load_scenario
+from ._presets import PAPER_SPEED_MPC, PRESETS, SpeedSetup, load_scenario, paper_speed, with_robot
 from ._report import report_summary, write_replay_html, write_report
 from ._risk import Aggregate, cvar, wilson_interval
 from ._scenario import (
@@ -58,6 +58,7 @@ from ._store import Record, RunStore
 from ._walk import EvaluationTimeout, WalkResult, run_walk
 
 __all__ = [
+    "PAPER_SPEED_MPC",
     "PRESETS",
     "Aggregate",
     "BayesianOptimizer",
@@ -85,6 +86,7 @@ __all__ = [
     "SensorNoiseSpec",
     "Simulator",
     "SimulatorComparison",
+    "SpeedSetup",
     "TuneError",
     "WalkObjective",
     "WalkResult",
@@ -100,6 +102,7 @@ __all__ = [
     "load_scenario",
     "make_objective",
     "optimize",
+    "paper_speed",
     "report_summary",
     "run_walk",
     "scenario_from_dict",
@@ -109,6 +112,7 @@ __all__ = [
     "velocity_reference",
     "walk_cost",
     "wilson_interval",
+    "with_robot",
     "write_replay_html",
     "write_report",
 ]

@@ -217,10 +217,12 @@ def resolve_target(scenario: Scenario, text: str) -> Scenario:
 
     if text in {s.value for s in Simulator}:
         return scenario.replace(backend=Simulator(text))
+    from ._presets import with_robot
+
     if text in robots.ROBOTS:
-        return scenario.replace(robot=text)
+        return with_robot(scenario, text)
     if text.lower().endswith(".toml") and robots.looks_like_robot_toml(text):
-        return scenario.replace(robot=robots.resolve_name(text))
+        return with_robot(scenario, robots.resolve_name(text))
     if text.startswith("seed:"):
         try:
             seed = int(text[5:])

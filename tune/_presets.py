@@ -10,9 +10,12 @@ future work).
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import difflib
 import tomllib
 from collections.abc import Iterator, Mapping
+from typing import Any
 from pathlib import Path
 
 import sim
@@ -21,18 +24,123 @@ from ._disturbance import DisturbanceSpec, PushDistribution
 from ._errors import TuneError
 from ._scenario import ObjectiveSpec, Scenario, WeightSpace, scenario_from_dict
 
-__all__ = ["PRESETS", "load_scenario"]
+__all__ = ["PAPER_SPEED_MPC", "PRESETS", "SpeedSetup", "load_scenario", "paper_speed", "with_robot"]
 
-#: The paper's walk: step in place, walk at v_des from 2 s to 8 s, step in place. The
-#: paper walks its 41 kg robot at 1 m/s; our MPC on G1 falls at 1 m/s (about 3 s in,
-#: measured) and walks the whole 10 s at 0.5 m/s, so the presets use 0.5 m/s: tuning
-#: needs a nominal walk that can succeed. Override with ``[gait] velocity = ...``.
+#: The paper's walk: step in place, walk at its v_des = 1.0 m/s from 2 s to 8 s, step in
+#: place; the reference velocity ramps over 1 s at each end (the paper steps it; the ramp
+#: is part of the gait, issue 14). The cadence comes from the robot's `PAPER_SPEED` setup.
 PAPER_GAIT: dict[str, float] = {
+    "velocity": 1.0,
+    "t_start_walk": 2.0,
+    "t_stop_walk": 8.0,
+    "duration": 10.0,
+    "velocity_ramp": 1.0,
+}
+#: The presets' walk before the MPC reached 1.0 m/s, kept for the disturbance
+#: distributions (``s2-random``: K = 8 episodes per evaluation at about a tenth of the
+#: paper-speed controller's wall time): 0.5 m/s, the default cadence and MPC, G1.
+HALF_SPEED_GAIT: dict[str, float] = {
     "velocity": 0.5,
     "t_start_walk": 2.0,
     "t_stop_walk": 8.0,
     "duration": 10.0,
 }
+
+
+@dataclasses.dataclass(frozen=True)
+class SpeedSetup:
+    """What walks one robot at the paper's 1.0 m/s (issue 14; docs/DESIGN.md, "Issue 14,
+    fifth session"), as a scenario holds it.
+
+    Attributes:
+        robot: the `robots.load` name or robot TOML file walked (G1: crouched).
+        cadence: `planner.Gait` fields over `PAPER_GAIT` (step timing, swing apex).
+        controller_settings: the MPC's settings as a scenario's ``controller_settings``
+            table (``weights``: overrides of the robot's default MPC weights).
+    """
+
+    robot: str
+    cadence: Mapping[str, float]
+    controller_settings: Mapping[str, Any]
+
+
+#: The MPC of the 1.0 m/s walks: a 0.8 s horizon, five multiple-shooting iterations per
+#: re-solve, the sole's contact wrench cone (with its yaw-torque rows) and the joint
+#: limits as augmented Lagrangians, the arms held as stiffly as the prediction assumes.
+PAPER_SPEED_MPC: dict[str, Any] = {
+    "horizon": 0.8,
+    "iterations": 5,
+    "multiple_shooting": True,
+    "contact_constraints": "augmented_lagrangian",
+    "locked_kp": 500.0,
+    "locked_kd": 10.0,
+    "weights": {"joint_limits": 1e4, "torsion_friction": 0.5},
+}
+
+
+def _paper_speed() -> dict[str, SpeedSetup]:
+    import robots
+
+    return {
+        "g1": SpeedSetup(
+            robot=str((robots.EXAMPLES_DIR / "g1_crouched.toml").resolve()),
+            cadence={"step_duration": 0.35, "double_support": 0.05, "dt": 0.05,
+                     "lift_height": 0.03},
+            controller_settings=PAPER_SPEED_MPC,
+        ),
+        # Talos walks 1.0 m/s on the default cadence with a 9 cm apex, on a knife edge
+        # (8 or 10 cm fall; docs/DESIGN.md).
+        "talos": SpeedSetup(
+            robot="talos", cadence={"lift_height": 0.09}, controller_settings=PAPER_SPEED_MPC
+        ),
+    }
+
+
+def paper_speed(robot: str) -> SpeedSetup | None:
+    """The `SpeedSetup` of a built-in robot name (``g1``, ``talos``), None for others."""
+    return _paper_speed().get(robot)
+
+
+def with_robot(scenario: Scenario, robot: str) -> Scenario:
+    """``scenario`` walked by ``robot`` (a `robots.resolve_name` canonical name or path).
+
+    A scenario on a `PAPER_SPEED` setup (the presets) moves to the target robot's own
+    setup where it has one (``g1`` is then G1 crouched; the cadence and the MPC settings
+    follow); any other scenario, or a robot without a setup, only changes its robot.
+    """
+    import planner
+
+    setups = _paper_speed()
+    source = next((s for s in setups.values() if s.robot == scenario.robot), None)
+    target = setups.get(robot)
+    if source is None or target is None:
+        return scenario.replace(robot=robot)
+    defaults = planner.Gait()
+    cadence = {k: getattr(defaults, k) for k in source.cadence}
+    gait = dataclasses.replace(scenario.gait, **{**cadence, **target.cadence})
+    changes: dict[str, Any] = {"robot": target.robot, "gait": gait}
+    if scenario.controller_settings == _settings(source):
+        changes["controller_settings"] = _settings(target)
+    return scenario.replace(**changes)
+
+
+def _settings(
+    setup: SpeedSetup, without: tuple[str, ...] = (), floor: float | None = None
+) -> Any:
+    """The setup's `wbc.MPCSettings`, less the fields ``without`` (tuned ones); on a
+    slippery ``floor`` (its μ) the prediction's friction pyramid and yaw-torque rows take
+    the floor's μ (the planner still assumes its μ_max)."""
+    from ._scenario import ControllerKind, mpc_settings_from_table
+
+    table = copy.deepcopy(dict(setup.controller_settings))
+    for name in without:
+        table.pop(name, None)
+    if floor is not None:
+        table["weights"] = {**table.get("weights", {}), "friction": floor,
+                            "torsion_friction": floor}
+    return mpc_settings_from_table(ControllerKind.MPC, table)
+
+
 _DURATION = 10.0  # [s]
 
 #: Scenario 1 case (b): a lateral 60 N push from 4.9 s to 5.1 s.
@@ -72,10 +180,15 @@ def _six() -> WeightSpace:
 
 
 def _scenario(name: str, description: str, weights: WeightSpace, **kwargs) -> Scenario:
+    """A preset on G1's `SpeedSetup`: the paper's walk at its 1.0 m/s."""
+    g1 = _paper_speed()["g1"]
+    floor = kwargs.get("friction")
+    kwargs.setdefault("controller_settings", _settings(g1, floor=floor))
     return Scenario(
         name=name,
         description=description,
-        gait=dict(PAPER_GAIT),
+        robot=g1.robot,
+        gait={**PAPER_GAIT, **g1.cadence},
         duration=_DURATION,
         weights=weights,
         **kwargs,
@@ -84,17 +197,17 @@ def _scenario(name: str, description: str, weights: WeightSpace, **kwargs) -> Sc
 
 def _joint() -> WeightSpace:
     """β, γ with the MPC's CoM, contact-wrench and torque weights (log scale, a decade
-    each way of G1's `wbc.MPC_WEIGHTS`) and its iterations per re-solve, from the
-    paper's start and the MPC's defaults."""
+    each way of G1's `wbc.MPC_WEIGHTS`) and its iterations per re-solve (around the
+    paper-speed MPC's five), from the paper's start and the MPC's defaults."""
     return WeightSpace(
         tuned=("beta", "gamma", "wbc.com", "wbc.wrench", "wbc.torque", "mpc.iterations"),
         bounds={
             "wbc.com": (1e2, 1e4),
             "wbc.wrench": (0.1, 10.0),
             "wbc.torque": (1e-3, 1e-1),
-            "mpc.iterations": (1, 3),
+            "mpc.iterations": (3, 6),
         },
-        start={"beta": 1000.0, "gamma": 1000.0},
+        start={"beta": 1000.0, "gamma": 1000.0, "mpc.iterations": 5},
         fixed={"alpha": 1.0},
         log=("wbc.com", "wbc.wrench", "wbc.torque"),
     )
@@ -160,9 +273,10 @@ def _build() -> dict[str, Scenario]:
         _scenario(
             "s2-nominal-wbc",
             "the paper's future work: tune beta, gamma (alpha = 1) jointly with the MPC's "
-            "CoM, wrench and torque weights (log scale) and its iterations (1-3), from "
+            "CoM, wrench and torque weights (log scale) and its iterations (3-6), from "
             "1000, 1000 and the MPC's defaults; no disturbance",
             _joint(),
+            controller_settings=_settings(_paper_speed()["g1"], without=("iterations",)),
         )
     )
     for name, seed, text in (
@@ -170,12 +284,15 @@ def _build() -> dict[str, Scenario]:
         ("s2-random-heldout", HELDOUT_SEED, "held-out draws (seed 1) of"),
     ):
         presets.append(
-            _scenario(
-                name,
-                f"scenario 2 as a distribution: {text} two pushes 20-75 N, any direction, "
-                "start 3-7 s, 0.2 s; friction 0.1-0.8 (planner at 0.4); "
-                f"{S2_RANDOM_EPISODES} episodes per evaluation, objective cvar:0.2",
-                _two(),
+            Scenario(
+                name=name,
+                description=f"scenario 2 as a distribution: {text} two pushes 20-75 N, "
+                "any direction, start 3-7 s, 0.2 s; friction 0.1-0.8 (planner at 0.4); "
+                f"{S2_RANDOM_EPISODES} episodes per evaluation, objective cvar:0.2; "
+                "G1 at 0.5 m/s (default MPC)",
+                gait=dict(HALF_SPEED_GAIT),
+                duration=_DURATION,
+                weights=_two(),
                 random=S2_RANDOM,
                 episodes=S2_RANDOM_EPISODES,
                 objective=ObjectiveSpec(aggregate="cvar:0.2"),

@@ -13,7 +13,7 @@ times)::
 
 Scenario 1's runs evaluate fixed points (`evaluate_points`), scenarios 2 and 3 are
 `optimize` runs of the paper's presets. Every sub-run runs at the paper's v_des = 1.0 m/s
-unless a slower ``velocity`` is asked for (the presets themselves walk at 0.5 m/s; see
+unless a slower ``velocity`` is asked for (on the robot's paper-speed setup, see
 `tune._presets`). One `EvaluationPool` serves all sub-runs. The comparison with the
 paper's published results is `tune._reproduce_report`.
 """
@@ -45,7 +45,7 @@ from ._optimize import (
     load_run,
     optimize,
 )
-from ._presets import PRESETS
+from ._presets import PRESETS, with_robot
 from ._scenario import Scenario, Simulator
 from ._store import DB_NAME, Record, RunStore
 
@@ -268,10 +268,10 @@ class ReproduceResult:
 
 def _adapt(preset: Scenario, settings: ReproduceSettings, name: str, **changes: Any) -> Scenario:
     """A preset at the reproduction's robot, simulator, speed, duration and seed."""
+    preset = with_robot(preset, settings.robot)
     gait = dataclasses.replace(preset.gait, velocity=settings.velocity)
     scenario = preset.replace(
         name=name,
-        robot=settings.robot,
         backend=settings.simulator,
         gait=gait,
         seed=settings.seed,

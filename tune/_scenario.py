@@ -682,11 +682,14 @@ class Scenario:
                 f"{', '.join(controller_names)} need controller = 'mpc' "
                 "(the PD controller has no whole-body weights)",
             )
+        table = mpc_settings_to_table(self.controller_settings)
         for name in controller_names:
-            field = "weights" if name.startswith("wbc.") else name.partition(".")[2]
-            if field in mpc_settings_to_table(self.controller_settings):
+            group, _, field = name.partition(".")
+            given = table.get("weights", {}) if group == "wbc" else table
+            if field in given:
+                where = f"weights.{field}" if group == "wbc" else field
                 raise _FieldError(
-                    f"controller_settings.{field}",
+                    f"controller_settings.{where}",
                     f"also set by the weight space ({name}); give it one role",
                 )
         if self.random is not None:

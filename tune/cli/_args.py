@@ -236,6 +236,10 @@ def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--torsion-friction", type=float, default=None, metavar="MU",
                    help="friction coefficient of the soles' yaw-torque limits in the "
                    "prediction's contact wrench cone (default 0: no yaw-torque limit)")
+    p.add_argument("--contact-friction", type=float, default=None, metavar="MU",
+                   help="friction coefficient of the prediction's friction pyramid "
+                   "(default: wbc.WholeBodyWeights, 0.5); on a slippery floor give the "
+                   "floor's μ, with --torsion-friction MU for its yaw-torque limits")
     p.add_argument("--locked-gains", default=None, metavar="KP,KD",
                    help="PD gains [N m/rad, N m s/rad] holding the joints the prediction "
                    "keeps rigid (the arms), capped per joint for stability at the "
@@ -262,7 +266,8 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
 
     Raises:
         TuneError: ``--iterations`` below 1, ``--joint-limits``, ``--angular-momentum``
-            or ``--torsion-friction`` negative or not finite, a bad ``--locked-gains``.
+            or ``--torsion-friction`` negative or not finite, ``--contact-friction`` not
+            positive, a bad ``--locked-gains``.
     """
     shooting = bool(getattr(args, "multiple_shooting", False))
     constraints = getattr(args, "contact_constraints", None)
@@ -271,6 +276,12 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
         for field in ("joint_limits", "angular_momentum", "torsion_friction")
         if getattr(args, field, None) is not None
     }
+    contact_friction = getattr(args, "contact_friction", None)
+    if contact_friction is not None:
+        if not (math.isfinite(contact_friction) and contact_friction > 0):
+            raise TuneError(f"bad --contact-friction {contact_friction:g}: must be finite "
+                            "and > 0")
+        overrides["friction"] = contact_friction
     horizon = getattr(args, "horizon", None)
     gains = getattr(args, "locked_gains", None)
     if gains is not None:

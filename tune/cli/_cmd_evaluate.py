@@ -158,7 +158,7 @@ def format_summary(e) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from .._evaluate import evaluate_weights
-    from .._presets import load_scenario
+    from .._presets import load_scenario, with_robot
     from ._args import robot_argument
 
     scenario = load_scenario(args.scenario)
@@ -166,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
         scenario = scenario.replace(backend=parse_simulator(args.sim))
     if args.robot is not None:
         parse_robot(args.robot)
-        scenario = scenario.replace(robot=robot_argument(args.robot))
+        scenario = with_robot(scenario, robot_argument(args.robot))
     if args.seed is not None and args.seed < 0:
         raise TuneError(f"--seed must be >= 0, got {args.seed}")
     point = weights_from_args(args, scenario)

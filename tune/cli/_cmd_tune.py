@@ -98,12 +98,13 @@ def run(args: argparse.Namespace) -> int:
         overrides["episodes"] = args.episodes
     if args.safe is not None:
         overrides["safe"] = args.safe
-    if args.robot is not None:
-        from ._args import robot_argument
-
-        overrides["robot"] = robot_argument(args.robot)
     if overrides:
         scenario = scenario.replace(**overrides)
+    if args.robot is not None:
+        from .._presets import with_robot
+        from ._args import robot_argument
+
+        scenario = with_robot(scenario, robot_argument(args.robot))
     bar = None
     lines = not sys.stderr.isatty()  # piped to a log: one line per evaluation
 

@@ -107,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
              "joint_limits": mpc.weights.joint_limits,
              "angular_momentum": mpc.weights.angular_momentum,
              "torsion_friction": mpc.weights.torsion_friction,
+             "contact_friction": mpc.weights.friction,
              "locked_gains": [mpc.settings.locked_kp, mpc.settings.locked_kd],
              "horizon": mpc.settings.horizon,
              "solves": stats.solves, "failures": stats.failures,
