@@ -1,6 +1,7 @@
 """Scenarios: presets, TOML round trip, and a clear error for every bad file."""
 
 import dataclasses
+import pickle
 import re
 import subprocess
 import sys
@@ -66,6 +67,8 @@ def test_presets_are_the_papers_cases():
 @pytest.mark.parametrize("name", PRESET_NAMES)
 def test_every_preset_makes_a_planner_gait_and_weights(name):
     s = tune.PRESETS[name]
+    # Process pools and Dask pickle the scenario (its MPC settings' weight overrides too).
+    assert pickle.loads(pickle.dumps(s)) == s
     gait = s.make_gait()
     # The paper's 1.0 m/s on G1's paper-speed setup; the disturbance distributions at 0.5.
     speed = 0.5 if name.startswith("s2-random") else 1.0

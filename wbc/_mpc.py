@@ -20,6 +20,7 @@ import math
 import time
 import types
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -205,6 +206,21 @@ class MPCSettings:
                     f"valid: {', '.join(valid)}"
                 )
             WholeBodyWeights(**self.weight_overrides)  # the values' checks
+            object.__setattr__(
+                self, "weight_overrides", types.MappingProxyType(dict(self.weight_overrides))
+            )
+
+    def __getstate__(self) -> dict[str, Any]:
+        # A mappingproxy does not pickle; process pools and Dask send settings to workers.
+        state = dict(self.__dict__)
+        if state.get("weight_overrides") is not None:
+            state["weight_overrides"] = dict(state["weight_overrides"])
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+        if self.weight_overrides is not None:
             object.__setattr__(
                 self, "weight_overrides", types.MappingProxyType(dict(self.weight_overrides))
             )
