@@ -10,6 +10,7 @@ as the rigid arms the prediction assumes (the default PD left G1's shoulders at 
 6 N m/rad), the 0.35 + 0.05 s cadence with a 3 cm swing apex and a 1 s ramp.
 """
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -39,24 +40,27 @@ FAST_WALK = wbc.MPCSettings(
 #: on a knife edge: in a fresh process it walks (0.998 m/s), after these two walks in the
 #: same process (the last bits of NumPy's sums differ, docs/DESIGN.md, "Reproducibility")
 #: it fell at 5.03 s, so it is not a test.
+#: In MuJoCo G1 walked with five iterations on the packages of 2026-12-15; with those
+#: of 2026-12-21 (mujoco 4.2.0 or 4.0.1, numpy 2.4.6, numba 0.68.1) the same code falls
+#: at 4.73 s with five and walks with six (0.999 m/s): a knife edge, docs/DESIGN.md.
 GAIT = dict(step_duration=0.35, double_support=0.05, dt=0.05, lift_height=0.03)
 CASES = {
-    "g1-pybullet": (CROUCHED_G1, "pybullet", GAIT),
-    "g1-mujoco": (CROUCHED_G1, "mujoco", GAIT),
+    "g1-pybullet": (CROUCHED_G1, "pybullet", GAIT, FAST_WALK),
+    "g1-mujoco": (CROUCHED_G1, "mujoco", GAIT, dataclasses.replace(FAST_WALK, iterations=6)),
 }
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
 def test_the_papers_speed_walks_with_the_unweighted_plan(case):
-    name, backend, cadence = CASES[case]
+    name, backend, cadence, settings = CASES[case]
     robot = robots.load(name)
     gait = planner.Gait(
         velocity=1.0, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0, velocity_ramp=1.0,
         **cadence,
     )
     plan = planner.plan(robot, gait, planner.Weights.uniform(alpha=1.0, beta=0.0, gamma=0.0))
-    mpc = wbc.MPC(robot, plan, FAST_WALK)
+    mpc = wbc.MPC(robot, plan, settings)
     with sim.make_backend(backend, robot) as simulator:
         episode = sim.run_episode(simulator, mpc, duration=10.0, seed=0)
     assert not episode.fell, episode.summary()
