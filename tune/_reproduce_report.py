@@ -172,7 +172,8 @@ def _unable(settings: ReproduceSettings, robot: str, control: dict[str, Any] | N
     issue = " (issue 14)" if settings.velocity > 0.5 else ""
     return (
         f"the same weights fall undisturbed too, at {control['fall_time']:.2f} s: the "
-        f"closed loop does not walk {robot} at v_des = {settings.velocity:g} m/s{issue}"
+        f"closed loop does not walk {robot} with them at v_des = {settings.velocity:g} "
+        f"m/s{issue}"
     )
 
 
@@ -200,8 +201,8 @@ def _scenario1(
             paper="walked",
             agrees=f is not None and f["status"] == "ok" and not f["fell"],
             why=(
-                f"falls undisturbed: the closed loop does not walk {name} at "
-                f"v_des = {v:g} m/s" + (" (issue 14)" if v > 0.5 else "")
+                f"falls undisturbed: the closed loop does not walk {name} with these "
+                f"weights at v_des = {v:g} m/s" + (" (issue 14)" if v > 0.5 else "")
                 if f is not None and f["fell"]
                 else ""
             ),
