@@ -15,8 +15,8 @@ import dataclasses
 import difflib
 import tomllib
 from collections.abc import Iterator, Mapping
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 import sim
 
@@ -28,7 +28,7 @@ __all__ = ["PAPER_SPEED_MPC", "PRESETS", "SpeedSetup", "load_scenario", "paper_s
 
 #: The paper's walk: step in place, walk at its v_des = 1.0 m/s from 2 s to 8 s, step in
 #: place; the reference velocity ramps over 1 s at each end (the paper steps it; the ramp
-#: is part of the gait, issue 14). The cadence comes from the robot's `PAPER_SPEED` setup.
+#: is part of the gait, issue 14). The cadence comes from the robot's `paper_speed` setup.
 PAPER_GAIT: dict[str, float] = {
     "velocity": 1.0,
     "t_start_walk": 2.0,
@@ -104,7 +104,7 @@ def paper_speed(robot: str) -> SpeedSetup | None:
 def with_robot(scenario: Scenario, robot: str) -> Scenario:
     """``scenario`` walked by ``robot`` (a `robots.resolve_name` canonical name or path).
 
-    A scenario on a `PAPER_SPEED` setup (the presets) moves to the target robot's own
+    A scenario on a `paper_speed` setup (the presets) moves to the target robot's own
     setup where it has one (``g1`` is then G1 crouched; the cadence and the MPC settings
     follow); any other scenario, or a robot without a setup, only changes its robot.
     """
