@@ -306,6 +306,35 @@ def test_augmented_lagrangian_keeps_the_predicted_wrenches_feasible(g1):
     assert worst["augmented_lagrangian"][1] < worst["penalty"][1], worst
 
 
+def test_a_knot_on_a_contact_switch_has_the_same_contacts_in_every_resolve(g1):
+    # Every re-solve asks the plan for its knots at t + k knot_dt. Unrounded, the re-solve
+    # at 4.68 s asked for knot 1 at 4.68 + 0.02 = 4.699999999999999 s (still before
+    # a phase switch at 4.7 s) and the one at 4.7 s for knot 0 at 4.7 s (after it): a
+    # knot on a switch could change contacts under the warm start, lose its torques,
+    # gains and multipliers, and be the knot applied next.
+    gait = planner.Gait(velocity=0.5, duration=4.5, t_start_walk=1.0, t_stop_walk=3.0)
+    plan = planner.plan(g1, gait, WEIGHTS)
+    mpc = wbc.MPC(g1, plan, wbc.MPCSettings(horizon=0.2))
+    dt = mpc.settings.knot_dt
+    switches = sorted({round(t, 9) for fs in plan.footsteps for t in (fs.t_start, fs.t_end)})
+    switches = [t for t in switches if 0.5 < t < 3.5]
+    assert len(switches) >= 4
+    q = np.asarray(mpc.robot.q_standing)
+    seen = {}
+    checked = 0
+    for j in range(round(0.5 / dt), round(3.5 / dt)):
+        t = j * dt  # the episode's clock: step count times the step
+        mpc._update_references(t, q)
+        for k, stage in enumerate(mpc._stages[:-1]):
+            at = round(t + k * dt, 6)
+            sides = stage.contacts.sides
+            if at in seen:
+                assert seen[at] == sides, (t, k, at, seen[at], sides)
+                checked += at in switches
+            seen[at] = sides
+    assert checked >= 4 * (mpc.settings.knots - 1)  # every switch knot seen again
+
+
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [

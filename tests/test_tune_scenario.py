@@ -19,6 +19,7 @@ from tune import TuneError
 PRESET_NAMES = [
     "s1-nominal",
     "s1-push",
+    "s1-noise",
     "s1-slip",
     "s2-nominal",
     "s2-push",
@@ -51,6 +52,12 @@ def test_presets_are_the_papers_cases():
     s1 = tune.PRESETS["s1-push"]
     assert s1.pushes[0].force == (0.0, 60.0, 0.0) and s1.pushes[0].start == 4.9
     assert tune.PRESETS["s1-slip"].friction == 0.15
+    # s1-nominal's walk under sensor noise only, drawn per episode (the walk's margin).
+    noisy = tune.PRESETS["s1-noise"]
+    assert noisy.random.sensor_noise.q == 1e-5 and noisy.random.sensor_noise.v == 1e-4
+    assert noisy.random.pushes is None and noisy.random.friction is None
+    assert noisy.episodes == 8 and noisy.pushes == () and noisy.friction == 1.0
+    assert noisy.gait == tune.PRESETS["s1-nominal"].gait
     # On a slippery floor the MPC's contact model takes the floor's μ (the planner does not).
     slip = tune.PRESETS["s1-slip"].controller_settings.weight_overrides
     assert slip["friction"] == slip["torsion_friction"] == 0.15

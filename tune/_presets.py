@@ -20,7 +20,7 @@ from typing import Any
 
 import sim
 
-from ._disturbance import DisturbanceSpec, PushDistribution
+from ._disturbance import DisturbanceSpec, PushDistribution, SensorNoiseSpec
 from ._errors import TuneError
 from ._scenario import ObjectiveSpec, Scenario, WeightSpace, scenario_from_dict
 
@@ -162,6 +162,13 @@ S2_RANDOM = DisturbanceSpec(
     friction=(0.1, 0.8),
 )
 S2_RANDOM_EPISODES = 8
+
+#: The margin of scenario 1(a): Gaussian noise of 1e-5 (m, rad) on the measured pose and
+#: 1e-4 (m/s, rad/s) on the measured velocities, far below any sensor's, is enough to
+#: draw a different closed loop per episode: how often the 1.0 m/s walk stands up to
+#: perturbations too small to matter, i.e. whether one walk's "no fall" is luck.
+S1_NOISE = DisturbanceSpec(sensor_noise=SensorNoiseSpec(q=1e-5, v=1e-4))
+S1_NOISE_EPISODES = 8
 #: Seed of the held-out twin of s2-random: other draws of the same distribution.
 HELDOUT_SEED = 1
 
@@ -226,6 +233,15 @@ def _build() -> dict[str, Scenario]:
             "beta = gamma = 0 (falls; the paper walks with beta = 70)",
             _two(0.0, 0.0),
             pushes=S1_PUSH,
+        ),
+        _scenario(
+            "s1-noise",
+            "scenario 1(a) under sensor noise of 1e-5 m, rad and 1e-4 m/s, rad/s (a "
+            f"different closed loop per episode, {S1_NOISE_EPISODES} episodes): how often the "
+            "1.0 m/s walk stays up (robustwalk evaluate --scenario s1-noise)",
+            _two(0.0, 0.0),
+            random=S1_NOISE,
+            episodes=S1_NOISE_EPISODES,
         ),
         _scenario(
             "s1-slip",

@@ -553,7 +553,7 @@ class MPC:
         # measured state swings on (towards its foothold) for the first knots.
         late = set()
         samples = self._samples
-        for old in [tk for tk in samples if tk < t]:
+        for old in [tk for tk in samples if tk < round(t, 9)]:
             del samples[old]
         sample0 = self._sample(t)
         for side in sample0.contacts:
@@ -595,8 +595,20 @@ class MPC:
             stage.set_contacts(cs)
 
     def _sample(self, t: float):
-        """``plan.sample(t)``, remembered by the exact time: successive re-solves ask for
-        the same knot times (about nine in ten samples are repeats)."""
+        """``plan.sample(t)`` at ``t`` rounded to the nanosecond, remembered by that time:
+        successive re-solves ask for the same knot times (about nine in ten samples are
+        repeats).
+
+        The rounding makes a knot time the same instant in every re-solve. Unrounded,
+        the re-solve at 4.68 s asked for its knot 1 at 4.68 + 0.02 = 4.699999999999999 s
+        (double support) and the one at 4.70 s for its knot 0 at 4.7 s (single support,
+        the plan's phase switch): the knot on every contact switch changed its contact
+        set under the warm start, lost its torques, gains and multipliers, and was the
+        knot applied next. Its predicted CoP then lay outside the sole (G1, 1.0 m/s:
+        (-9.7, +4.0) cm on the 17 x 5 cm sole) and the stance foot rolled by 5-18 degrees
+        at every other lift-off (docs/DESIGN.md, "Issue 14, seventh session").
+        """
+        t = round(t, 9)
         if self._samples_plan is not self.plan:  # a new plan was set: forget the old one
             self._samples.clear()
             self._samples_plan = self.plan
