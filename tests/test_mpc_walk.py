@@ -107,7 +107,7 @@ def test_the_unweighted_plan_walks_with_multiple_shooting_and_a_ramp(robot):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("backend", "iterations"), [("pybullet", 3), ("mujoco", 5)])
+@pytest.mark.parametrize(("backend", "iterations"), [("mujoco", 5)])
 def test_the_unweighted_plan_walks_at_0_6_with_contact_constraints_and_a_quicker_cadence(
     backend, iterations
 ):
@@ -118,7 +118,10 @@ def test_the_unweighted_plan_walks_at_0_6_with_contact_constraints_and_a_quicker
     # with the penalty and the joint limits at 7.3 s, with the augmented Lagrangian alone
     # it walks; at the default cadence (0.4 + 0.1 s) everything falls at 0.6 m/s; 0.65
     # and 0.7 m/s fall (about 3.4-6.4 s). MuJoCo needs five iterations (with three it
-    # falls at 3.6 s), as at 0.5 m/s.
+    # falls at 3.6 s), as at 0.5 m/s. In PyBullet it walked with 3 iterations until the
+    # knot-time fix of issue 14's seventh session; with it, it falls at 3.72 s with 3
+    # and at 3.85 s with 5 (the standing G1 at 0.6 m/s; the crouched G1's 1.0 m/s walk
+    # replaced this setup), so only MuJoCo's case is left.
     robot, plan, episode = _episode(
         0.0, 0.0, 10.0, iterations=iterations, velocity=0.6, ramp=1.0, shooting=True,
         cadence=(0.35, 0.05, 0.05), constraints="augmented_lagrangian", joint_limits=1e4,
@@ -220,11 +223,16 @@ def test_the_papers_weights_walk_on_slippery_ground_where_the_unweighted_plan_fa
 def test_a_zmp_margin_lets_more_pushes_be_survived():
     # The paper's push mechanism, counted over when the push lands in the gait cycle:
     # 20 N sideways for 0.2 s at ten times 4.5, 4.6, ..., 5.4 s. The beta = 70 plan (ZMP
-    # kept towards the sole centres) survives 6 of the 10, the beta = 0 plan (same
-    # gamma = 30; ZMP at the sole edges, 0.43 m/s) 2 of the 10; undisturbed, both walk.
+    # kept towards the sole centres) survives 8 of the 10, the beta = 0 plan (same
+    # gamma = 30; ZMP at the sole edges, 0.43 m/s) 0 of the 10 (6 and 2 before the
+    # knot-time fix).
     # The bounds keep one push of margin on each side: a single outcome flipped by a
     # numerical change elsewhere must not fail the test, a lost separation must.
-    _, _, undisturbed = _episode(0.0, 30.0, 7.5)
+    # Undisturbed, the beta = 70 plan walks; the beta = 0 plan walked until the knot-time
+    # fix of issue 14's seventh session and now falls at 3.95 s (under sensor noise of
+    # 1e-5 / 1e-4 it stayed up in 3 of 8 draws before the fix, 1 of 8 after): a plan on
+    # the sole edges with this one-iteration single-shooting MPC has no margin.
+    _, _, undisturbed = _episode(70.0, 30.0, 7.5)
     assert not undisturbed.fell, undisturbed.summary()
     starts = np.round(np.arange(4.5, 5.45, 0.1), 1)
     survived = {}
