@@ -604,9 +604,10 @@ class MPC:
         (double support) and the one at 4.70 s for its knot 0 at 4.7 s (single support,
         the plan's phase switch): the knot on every contact switch changed its contact
         set under the warm start, lost its torques, gains and multipliers, and was the
-        knot applied next. Its predicted CoP then lay outside the sole (G1, 1.0 m/s:
-        (-9.7, +4.0) cm on the 17 x 5 cm sole) and the stance foot rolled by 5-18 degrees
-        at every other lift-off (docs/DESIGN.md, "Issue 14, seventh session").
+        knot applied next. At one logged lift-off its predicted CoP lay outside the sole
+        (G1, 1.0 m/s: (-9.7, +4.0) cm on the 17 x 5 cm sole) and the stance foot rolled
+        12 degrees (docs/DESIGN.md, "Issue 14, seventh session"; a tilt of about 10
+        degrees after each left lift-off remains with the fix, cause not found).
         """
         t = round(t, 9)
         if self._samples_plan is not self.plan:  # a new plan was set: forget the old one
