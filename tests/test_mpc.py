@@ -335,9 +335,32 @@ def test_a_knot_on_a_contact_switch_has_the_same_contacts_in_every_resolve(g1):
     assert checked >= 4 * (mpc.settings.knots - 1)  # every switch knot seen again
 
 
+def test_two_feedback_taps_cancel_a_period_two_oscillation_of_the_measured_state(g1):
+    # At 1.0 m/s the feedback on a double support's stiff contacts chattered at the
+    # simulator's rate (period 2 ms). Fed a measured velocity that alternates from one
+    # call to the next, the policy's torques alternate with one tap and not with two.
+    gait = planner.Gait(velocity=0.5, duration=4.5, t_start_walk=1.0, t_stop_walk=3.0)
+    plan = planner.plan(g1, gait, WEIGHTS)
+    q = np.asarray(g1.q_standing)
+    wobble = np.zeros(g1.nv)
+    wobble[6:] = 0.05  # [rad/s] on every joint
+    swings = {}
+    for taps in (1, 2):
+        mpc = wbc.MPC(g1, plan, wbc.MPCSettings(horizon=0.2, feedback_taps=taps))
+        mpc.reset(0.0, q, np.zeros(g1.nv))
+        # Ten simulator steps inside the first re-solve period (no new solve); the
+        # first fills the taps. The locked arms' PD is not the policy's.
+        taus = np.array([mpc(1e-3 * i, q, (-1) ** i * wobble) for i in range(1, 11)])
+        taus = taus[:, mpc._keep]
+        swings[taps] = np.abs(np.diff(taus[1:], 2, axis=0)).max()
+    assert swings[1] > 1.0, swings  # [N m]: the gains do act on the wobble
+    assert swings[2] < 1e-3 * swings[1], swings
+
+
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [
+        ({"feedback_taps": 0}, "feedback_taps"),
         ({"horizon": -0.4}, "horizon"),
         ({"knot_dt": 0.0}, "knot_dt"),
         ({"horizon": 0.41}, "horizon"),
@@ -404,6 +427,8 @@ def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
         (["--double-support", "-0.1"], "--double-support -0.1"),
         (["--lift-height", "0"], "--lift-height 0"),
         (["--angular-momentum", "-1"], "--angular-momentum -1"),
+        (["--angular-momentum-x", "-1"], "--angular-momentum-x -1"),
+        (["--foot-vertical", "nan"], "--foot-vertical nan"),
         (["--horizon", "0.33"], "horizon=0.33 s"),
         (["--torsion-friction", "-1"], "--torsion-friction -1"),
         (["--contact-friction", "0"], "--contact-friction 0"),
@@ -497,12 +522,14 @@ def test_mpc_options_and_the_crouched_robot_file_reach_the_controller():
     add_mpc_arguments(p)
     args = p.parse_args(["--horizon", "0.8", "--joint-limits", "1e4", "--angular-momentum", "3",
                          "--multiple-shooting", "--iterations", "5", "--torsion-friction",
-                         "0.5", "--locked-gains", "500,10", "--contact-friction", "0.15"])
+                         "0.5", "--locked-gains", "500,10", "--contact-friction", "0.15",
+                         "--angular-momentum-x", "10", "--foot-vertical", "100"])
     settings = mpc_settings_from_args(args)
     assert (settings.horizon, settings.knots, settings.iterations) == (0.8, 40, 5)
     assert (settings.locked_kp, settings.locked_kd) == (500.0, 10.0)
     weights = settings.resolve_weights(crouched)
     assert (weights.joint_limits, weights.angular_momentum) == (1e4, 3.0)
+    assert (weights.angular_momentum_x, weights.foot_vertical) == (10.0, 100.0)
     assert weights.torsion_friction == 0.5
     assert weights.friction == 0.15
     assert weights.com == wbc.default_weights(crouched).com

@@ -331,7 +331,7 @@ def test_controller_settings_are_the_mpcs_own_type_and_write_back_what_was_set(t
     assert tune.load_scenario(again).controller_settings == cs
     # The presets write the paper-speed MPC's table; the defaults an empty one; the PD
     # controller holds none.
-    assert tune.PRESETS["s2-nominal"].to_dict()["controller_settings"] == tune.PAPER_SPEED_MPC
+    assert tune.PRESETS["s2-nominal"].to_dict()["controller_settings"] == tune.G1_PAPER_SPEED_MPC
     assert tune.PRESETS["s2-random"].to_dict()["controller_settings"] == {}
     assert tune.Scenario(name="pd", duration=1.0, controller="pd").controller_settings is None
     # A Python caller may give the type itself.

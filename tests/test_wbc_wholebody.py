@@ -104,3 +104,28 @@ def test_weights_are_validated():
         wbc.WholeBodyWeights(friction=0.0)
     w = dataclasses.replace(wbc.WholeBodyWeights(), com=5.0)
     assert w.com == 5.0
+
+
+def test_the_roll_weight_of_the_angular_momentum_prices_its_world_x_component_alone(robot):
+    # angular_momentum_x is added on L_x only: 0.5 (w + w_x) L_x² + 0.5 w (L_y² + L_z²).
+    import pinocchio as pin
+
+    dyn = wbc.MultibodyDynamics(robot)
+    rng = np.random.default_rng(3)
+    st = dyn.state
+    x = st.integrate(
+        np.concatenate([robot.q_standing, np.zeros(robot.nv)]), 0.3 * rng.standard_normal(st.ndx)
+    )
+    u = np.zeros(dyn.nu)
+    q, v = x[: robot.nq], x[robot.nq :]
+    L = pin.computeCentroidalMomentum(robot.model, robot.model.createData(), q, v).angular
+    contacts = wbc.ContactSet.at(robot, robot.q_standing, [Side.LEFT, Side.RIGHT])
+    for w, wx in ((2.0, 3.0), (0.0, 3.0), (2.0, 0.0)):
+        weights = wbc.WholeBodyWeights(angular_momentum=w, angular_momentum_x=wx)
+        stage = wbc.ContactStage(dyn, wbc.whole_body_costs(dyn, weights), contacts, dt=0.01)
+        data = stage.create_data()
+        stage.calc(data, x, u)
+        value = data.costs.values[stage.costs.terms.index(stage.costs["angular_momentum"])]
+        expected = 0.5 * ((w + wx) * L[0] ** 2 + w * (L[1] ** 2 + L[2] ** 2))
+        assert abs(L[0]) > 0.1 and abs(L[1]) > 0.1  # both parts matter
+        np.testing.assert_allclose(value, expected, rtol=1e-9)

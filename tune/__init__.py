@@ -41,7 +41,15 @@ from ._objective import (
     walk_cost,
 )
 from ._optimize import OptimizeResult, Progress, evaluate_points, load_run, optimize
-from ._presets import PAPER_SPEED_MPC, PRESETS, SpeedSetup, load_scenario, paper_speed, with_robot
+from ._presets import (
+    G1_PAPER_SPEED_MPC,
+    PAPER_SPEED_MPC,
+    PRESETS,
+    SpeedSetup,
+    load_scenario,
+    paper_speed,
+    with_robot,
+)
 from ._report import report_summary, write_replay_html, write_report
 from ._risk import Aggregate, cvar, wilson_interval
 from ._scenario import (
@@ -58,6 +66,7 @@ from ._store import Record, RunStore
 from ._walk import EvaluationTimeout, WalkResult, run_walk
 
 __all__ = [
+    "G1_PAPER_SPEED_MPC",
     "PAPER_SPEED_MPC",
     "PRESETS",
     "Aggregate",

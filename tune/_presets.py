@@ -24,7 +24,15 @@ from ._disturbance import DisturbanceSpec, PushDistribution, SensorNoiseSpec
 from ._errors import TuneError
 from ._scenario import ObjectiveSpec, Scenario, WeightSpace, scenario_from_dict
 
-__all__ = ["PAPER_SPEED_MPC", "PRESETS", "SpeedSetup", "load_scenario", "paper_speed", "with_robot"]
+__all__ = [
+    "G1_PAPER_SPEED_MPC",
+    "PAPER_SPEED_MPC",
+    "PRESETS",
+    "SpeedSetup",
+    "load_scenario",
+    "paper_speed",
+    "with_robot",
+]
 
 #: The paper's walk: step in place, walk at its v_des = 1.0 m/s from 2 s to 8 s, step in
 #: place; the reference velocity ramps over 1 s at each end (the paper steps it; the ramp
@@ -76,6 +84,16 @@ PAPER_SPEED_MPC: dict[str, Any] = {
     "locked_kd": 10.0,
     "weights": {"joint_limits": 1e4, "torsion_friction": 0.5},
 }
+#: G1's: with the roll component of the centroidal angular momentum priced, and the soles
+#: kept flatter. Without the first the prediction rolled the torso +-15 deg at every
+#: step, whose angular momentum rate put the CoP about 3 cm outside the ZMP of the CoM
+#: motion, on the 5 cm sole's outer edge; without the second a swing sole pitched 20 deg
+#: and struck the ground toe first in MuJoCo (docs/DESIGN.md, "Issue 14, eighth
+#: session"). Talos's 11 cm soles walk without them, and fell with the first (5.14 s).
+G1_PAPER_SPEED_MPC: dict[str, Any] = {
+    **PAPER_SPEED_MPC,
+    "weights": {**PAPER_SPEED_MPC["weights"], "angular_momentum_x": 10.0, "foot_vertical": 100.0},
+}
 
 
 def _paper_speed() -> dict[str, SpeedSetup]:
@@ -86,7 +104,7 @@ def _paper_speed() -> dict[str, SpeedSetup]:
             robot=str((robots.EXAMPLES_DIR / "g1_crouched.toml").resolve()),
             cadence={"step_duration": 0.35, "double_support": 0.05, "dt": 0.05,
                      "lift_height": 0.03},
-            controller_settings=PAPER_SPEED_MPC,
+            controller_settings=G1_PAPER_SPEED_MPC,
         ),
         # Talos walks 1.0 m/s on the default cadence with a 9 cm apex, on a knife edge
         # (8 or 10 cm fall; docs/DESIGN.md).

@@ -132,6 +132,14 @@ class MPCSettings:
             velocities), or None for the default (0 on the base position, 10 on its
             orientation, 1 on the joints and the base velocities, 0.1 on the joint
             velocities).
+        feedback_taps: the policy applies the mean of the Riccati feedback ``K dx`` of
+            its last ``feedback_taps`` calls (one per simulator step); 1 applies it as it
+            is. Two taps cancel a period-2 oscillation at the simulator's rate: the
+            feedback on the stiff contacts of a double support chattered there at
+            1.0 m/s (G1, 1 kHz: the knee torque alternating by 7 N m and the feet's
+            normal forces by 100-200 N from one millisecond to the next). Off by
+            default: it did not make those walks more robust (docs/DESIGN.md, "Issue
+            14, eighth session").
     """
 
     horizon: float = 0.4  # [s]
@@ -151,6 +159,7 @@ class MPCSettings:
     multiplier_cap: float = 1e3
     contact_anchor: str = "plan"
     posture_weights: tuple[float, ...] | None = None
+    feedback_taps: int = 1
     locked_kp: float = 40.0  # [N m/rad]
     locked_kd: float = 1.0  # [N m s/rad], capped per joint for stability at the sim rate
     dynamics: DynamicsSettings = dataclasses.field(
@@ -188,7 +197,7 @@ class MPCSettings:
             )
         if not self.multiplier_cap > 0:
             raise WBCError(f"MPC multiplier_cap must be > 0, got {self.multiplier_cap!r}")
-        for name in ("iterations", "initial_iterations"):
+        for name in ("iterations", "initial_iterations", "feedback_taps"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise WBCError(f"MPC {name} must be an integer >= 1, got {value!r}")
@@ -424,6 +433,9 @@ class MPC:
         self._t_solve = -math.inf
         self._x = np.zeros(robot.nq + nv)
         self._u = np.zeros(robot.nu)
+        # `_policy`'s last feedback terms when they are averaged (``feedback_taps`` > 1).
+        self._fb_history = np.zeros((s.feedback_taps, robot.nu)) if s.feedback_taps > 1 else None
+        self._fb_count = 0
         self._data = robot.model.createData()
         self._sim_dt = 1e-3
         # The augmented Lagrangian's multiplier steps evaluate the accepted solution in
@@ -526,6 +538,7 @@ class MPC:
             raise WBCError(f"the MPC's first solve at t = {t:.3f} s diverged (cost {result.cost})")
         self.result = result
         self._t_solve = self._t_attempt = t
+        self._fb_count = 0
         self._sides = [st.contacts.sides for st in self._stages[:-1]]
         self._step_multipliers(result)
 
@@ -756,7 +769,16 @@ class MPC:
         dxk = self._dxk
         xi = self.state.integrate(r.xs[j], frac * dxk)
         dx = self.state.difference(xi, x)
-        u = np.add(r.us[j], r.K[j] @ dx, out=self._u)
+        feedback = r.K[j] @ dx
+        if self._fb_history is not None:
+            # The mean of the last ``feedback_taps`` feedback terms (see `MPCSettings`).
+            history = self._fb_history
+            if self._fb_count == 0:
+                history[:] = feedback
+            history[self._fb_count % len(history)] = feedback
+            self._fb_count += 1
+            feedback = history.mean(axis=0)
+        u = np.add(r.us[j], feedback, out=self._u)
         np.maximum(u, r.u_lower[j], out=u)  # np.clip, without its Python wrapper
         np.minimum(u, r.u_upper[j], out=u)
         self.stats.policy_time += time.perf_counter() - t0

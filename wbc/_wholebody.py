@@ -21,6 +21,8 @@ Terms (Sec. II-B of the paper, after Erez et al. 2013), with their names in the
   ``joint_limit_margin`` (off by default). [rad]
 - ``angular_momentum``: the centroidal angular momentum towards 0, quadratic (off by
   default): its rate moves the CoP off the ZMP of the CoM motion. [N m s]
+  ``angular_momentum_x`` adds a weight on its world-x component alone (the roll axis of
+  a walk along x, whose rate moves the CoP sideways on the narrow sole).
 
 With ``contact_constraints="augmented_lagrangian"`` the wrench and joint-limit
 inequalities of the running knots are augmented Lagrangians (their weight the penalty),
@@ -98,6 +100,7 @@ class WholeBodyWeights:
     joint_limits: float = 0.0
     joint_limit_margin: float = 0.02  # [rad] (or m: prismatic joints)
     angular_momentum: float = 0.0
+    angular_momentum_x: float = 0.0  # added on the world-x (roll) component alone
     dcm: float = 0.0
     terminal_dcm: float = 0.0
     terminal_com_scale: float = 1.0
@@ -266,11 +269,15 @@ def whole_body_costs(
                     else AugmentedLagrangian(wrench.nr),
                 )
             )
+    # One term for both weights: the world-x component gets the sum.
+    total = w.angular_momentum + w.angular_momentum_x
+    share = w.angular_momentum / total if total > 0 else 1.0
     terms.append(
         CostTerm(
             "angular_momentum",
             CentroidalAngularMomentumResidual(m),
-            scale * w.angular_momentum,
+            scale * total,
+            Quadratic(np.array([1.0, share, share])),
         )
     )
     return CostModel(terms)

@@ -230,6 +230,14 @@ def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--angular-momentum", type=float, default=None, metavar="W",
                    help="weight of the centroidal angular momentum in the prediction "
                    "(default 0: off)")
+    p.add_argument("--angular-momentum-x", type=float, default=None, metavar="W",
+                   help="weight added on the angular momentum's world-x (roll) component "
+                   "alone (default 0: off; 10 in the 1.0 m/s walks: its rate puts the "
+                   "CoP on the outer sole edge)")
+    p.add_argument("--foot-vertical", type=float, default=None, metavar="W",
+                   help="weight keeping the soles' z axes vertical in the prediction "
+                   "(default: wbc.WholeBodyWeights, 10; 100 in the 1.0 m/s walks: a swing "
+                   "sole pitched 20 deg and struck the ground toe first)")
     p.add_argument("--horizon", type=float, default=None, metavar="S",
                    help="prediction horizon, a multiple of the 20 ms knots (default: "
                    "wbc.MPCSettings, 0.4 s)")
@@ -265,15 +273,17 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
     own default weights.
 
     Raises:
-        TuneError: ``--iterations`` below 1, ``--joint-limits``, ``--angular-momentum``
-            or ``--torsion-friction`` negative or not finite, ``--contact-friction`` not
-            positive, a bad ``--locked-gains``.
+        TuneError: ``--iterations`` below 1, ``--joint-limits``, ``--angular-momentum``,
+            ``--angular-momentum-x``, ``--foot-vertical`` or ``--torsion-friction``
+            negative or not finite,
+            ``--contact-friction`` not positive, a bad ``--locked-gains``.
     """
     shooting = bool(getattr(args, "multiple_shooting", False))
     constraints = getattr(args, "contact_constraints", None)
     overrides = {
         field: getattr(args, field, None)
-        for field in ("joint_limits", "angular_momentum", "torsion_friction")
+        for field in ("joint_limits", "angular_momentum", "angular_momentum_x",
+                      "foot_vertical", "torsion_friction")
         if getattr(args, field, None) is not None
     }
     contact_friction = getattr(args, "contact_friction", None)

@@ -106,6 +106,8 @@ def run(args: argparse.Namespace) -> int:
              "contact_constraints": mpc.settings.contact_constraints,
              "joint_limits": mpc.weights.joint_limits,
              "angular_momentum": mpc.weights.angular_momentum,
+             "angular_momentum_x": mpc.weights.angular_momentum_x,
+             "foot_vertical": mpc.weights.foot_vertical,
              "torsion_friction": mpc.weights.torsion_friction,
              "contact_friction": mpc.weights.friction,
              "locked_gains": [mpc.settings.locked_kp, mpc.settings.locked_kd],
