@@ -233,7 +233,9 @@ def test_a_point_applies_to_the_mpc_settings_over_the_robots_default_weights():
     assert isinstance(settings, wbc.MPCSettings)
     assert settings.iterations == 4 and isinstance(settings.iterations, int)
     robot = robots.load(s.robot)  # G1 crouched; the preset's own overrides stay
-    base = dataclasses.replace(wbc.default_weights(robot), joint_limits=1e4, torsion_friction=0.5)
+    base = dataclasses.replace(
+        wbc.default_weights(robot), **tune.G1_PAPER_SPEED_MPC["weights"]
+    )
     assert settings.resolve_weights(robot) == dataclasses.replace(
         base, com=2500.0, wrench=1.0, torque=0.03
     )
@@ -311,7 +313,7 @@ def test_the_mpc_of_an_evaluation_gets_the_proposed_whole_body_weights(tmp_path,
         result = tune.optimize(s, out=tmp_path / "run", calls=3, initial_points=3, executor=pool)
     assert len(built) == 3 and len(result.history) == 3
     base = dataclasses.replace(
-        wbc.default_weights(robots.load(s.robot)), joint_limits=1e4, torsion_friction=0.5
+        wbc.default_weights(robots.load(s.robot)), **tune.G1_PAPER_SPEED_MPC["weights"]
     )
     for record, mpc in zip(result.history, built, strict=True):
         w = record.weights  # as read back from run.sqlite
