@@ -773,9 +773,10 @@ class MPC:
         if self._fb_history is not None:
             # The mean of the last ``feedback_taps`` feedback terms (see `MPCSettings`).
             history = self._fb_history
-            if self._fb_count == 0:
+            if self._fb_count == 0:  # the first call after a reset fills every tap
                 history[:] = feedback
-            history[self._fb_count % len(history)] = feedback
+            else:
+                history[self._fb_count % len(history)] = feedback
             self._fb_count += 1
             feedback = history.mean(axis=0)
         u = np.add(r.us[j], feedback, out=self._u)

@@ -275,8 +275,8 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
     Raises:
         TuneError: ``--iterations`` below 1, ``--joint-limits``, ``--angular-momentum``,
             ``--angular-momentum-x``, ``--foot-vertical`` or ``--torsion-friction``
-            negative or not finite,
-            ``--contact-friction`` not positive, a bad ``--locked-gains``.
+            negative or not finite, ``--contact-friction`` not positive, a bad
+            ``--locked-gains``.
     """
     shooting = bool(getattr(args, "multiple_shooting", False))
     constraints = getattr(args, "contact_constraints", None)
