@@ -47,6 +47,7 @@ import logging
 import math
 import time
 from collections.abc import Mapping
+from typing import NamedTuple
 
 import numpy as np
 
@@ -92,6 +93,10 @@ class RecedingSettings:
             measured CoM, drifted 3 cm sideways in 2 s and fell at 3.3 s). [m]
         warm_start: warm-start ProxSuite with the previous solution and multipliers
             (False: a cold solve every time, for comparison).
+        fallback_steps: when the window is infeasible from the measured DCM (a push took
+            it beyond what the footholds can catch), re-plan from the largest fraction of
+            the DCM error (beyond the dead band) that is feasible, found by this many
+            bisection steps (0: keep the previous reference, as before).
         eps_abs: ProxSuite's absolute tolerance.
         max_iter: ProxSuite's outer iteration cap.
     """
@@ -102,6 +107,7 @@ class RecedingSettings:
     blend: float = 0.2  # [s]
     dcm_deadband: float = 0.02  # [m]
     warm_start: bool = True
+    fallback_steps: int = 0
     eps_abs: float = 1e-7
     max_iter: int = 100
 
@@ -118,6 +124,11 @@ class RecedingSettings:
             raise PlannerError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
         if self.max_iter < 1:
             raise PlannerError(f"max_iter must be an integer >= 1, got {self.max_iter}")
+        if (isinstance(self.fallback_steps, bool) or not isinstance(self.fallback_steps, int)
+                or self.fallback_steps < 0):
+            raise PlannerError(
+                f"fallback_steps must be an integer >= 0, got {self.fallback_steps!r}"
+            )
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -135,6 +146,8 @@ class ReplanResult:
         new_structure: a new solver was set up (first time this window structure came).
         max_violation: largest constraint violation of the solution.
         dcm_error: measured minus planned DCM at k0, (x, y). [m]
+        fraction: the fraction of the DCM error beyond the dead band the re-plan starts
+            from (1; less after a fallback, see `RecedingSettings.fallback_steps`).
     """
 
     plan: ReplannedPlan
@@ -148,6 +161,7 @@ class ReplanResult:
     new_structure: bool
     max_violation: float
     dcm_error: np.ndarray
+    fraction: float = 1.0
 
 
 @dataclasses.dataclass
@@ -157,6 +171,7 @@ class RecedingStats:
     replans: int = 0
     failures: int = 0
     cold_retries: int = 0
+    fallbacks: int = 0
     structures: int = 0
     iterations: int = 0
     solve_ms: list[float] = dataclasses.field(default_factory=list)
@@ -168,6 +183,7 @@ class RecedingStats:
             "replans": self.replans,
             "failures": self.failures,
             "cold_retries": self.cold_retries,
+            "fallbacks": self.fallbacks,
             "structures": self.structures,
             "iterations": self.iterations,
             "median_solve_ms": med(self.solve_ms),
@@ -224,6 +240,19 @@ class WindowQP:
             out[name] = float(max(0.0, v.max(initial=0.0)))
         out["boundary"] = float(np.abs(self.A @ x - self.b).max(initial=0.0))
         return out
+
+
+class _Solved(NamedTuple):
+    """One solve of a window: feasible, ProxSuite's status, the solution and its largest
+    violation, iterations, whether its structure was new, the solver used."""
+
+    ok: bool
+    status: str
+    x: np.ndarray
+    violation: float
+    iterations: int
+    new: bool
+    solver: _Solver
 
 
 class _Solver:
@@ -615,38 +644,39 @@ class RecedingPlanner:
         """
         t_start = time.perf_counter()
         s = self.settings
-        com, com_velocity, error = self.initial_state(k0, com, com_velocity)
+        measured = (com, com_velocity)
+        com, com_velocity, error = self.initial_state(k0, *measured)
         qp = self.build(k0, com, com_velocity)
-        solver = self._solvers.get(qp.key)
-        new = solver is None
         t_solve = time.perf_counter()
-        try:
-            if new:
-                solver = self._solvers[qp.key] = _Solver(qp, s)
-                self.stats.structures += 1
-            else:
-                solver.qp.update(g=qp.g, b=qp.b, l=qp.l, u=qp.u, update_preconditioner=False)
-            if s.warm_start:
-                x0, y0, z0 = self._warm(qp)
-                solver.qp.settings.initial_guess = solver.warm
-                solver.qp.solve(x0, y0, z0)
-            else:
-                solver.qp.settings.initial_guess = solver.cold
-                solver.qp.solve()
-        except (RuntimeError, ValueError) as e:  # bindings raise these on bad input
-            raise PlannerError(
-                f"ProxSuite could not solve the receding QP at knot {k0}: {e}"
-            ) from e
-        ok, status, x, violation = self._check(solver, qp)
-        iterations = int(solver.qp.results.info.iter)
-        if not ok and s.warm_start:
-            # A warm start can mislead ProxQP's infeasibility detection (seen once in
-            # about 30 re-plans from noisy states, where the cold solve succeeds): retry cold.
-            solver.qp.settings.initial_guess = solver.cold
-            solver.qp.solve()
-            ok, status, x, violation = self._check(solver, qp)
-            iterations += int(solver.qp.results.info.iter)
-            self.stats.cold_retries += 1
+        got = self._solve(qp, k0)
+        new, iterations = got.new, got.iterations
+        fraction = 1.0
+        if not got.ok and s.fallback_steps and np.any(np.abs(error) > s.dcm_deadband):
+            # Infeasible from the measured DCM: re-plan from the largest feasible fraction
+            # of its error beyond the dead band (0 is the current plan's state, feasible).
+            lo, hi, best, last_kept = 0.0, 1.0, None, False
+            for _ in range(s.fallback_steps):
+                mid = 0.5 * (lo + hi)
+                c_f, cd_f, _ = self.initial_state(k0, *measured, fraction=mid)
+                qp_f = self.build(k0, c_f, cd_f)
+                tried = self._solve(qp_f, k0)
+                iterations += tried.iterations
+                last_kept = tried.ok
+                if tried.ok:
+                    lo, best = mid, (qp_f, c_f, cd_f, tried)
+                else:
+                    hi = mid
+            if best is not None:
+                qp, com, com_velocity, got = best
+                fraction = lo
+                self.stats.fallbacks += 1
+                if not last_kept:
+                    # The solver's last solve was a later, infeasible bisection step of the
+                    # same structure: solve the kept window again, so that its multipliers
+                    # warm the next re-plan.
+                    got = self._solve(qp, k0)
+                    iterations += got.iterations
+        ok, status, x, violation, solver = got.ok, got.status, got.x, got.violation, got.solver
         solve_ms = 1e3 * (time.perf_counter() - t_solve)
         res = solver.qp.results
         self.stats.replans += 1
@@ -675,7 +705,42 @@ class RecedingPlanner:
             new_structure=new,
             max_violation=violation,
             dcm_error=error,
+            fraction=fraction,
         )
+
+    def _solve(self, qp: WindowQP, k0: int) -> _Solved:
+        """Solve ``qp`` (warm, then cold if that fails)."""
+        s = self.settings
+        solver = self._solvers.get(qp.key)
+        new = solver is None
+        try:
+            if new:
+                solver = self._solvers[qp.key] = _Solver(qp, s)
+                self.stats.structures += 1
+            else:
+                solver.qp.update(g=qp.g, b=qp.b, l=qp.l, u=qp.u, update_preconditioner=False)
+            if s.warm_start:
+                x0, y0, z0 = self._warm(qp)
+                solver.qp.settings.initial_guess = solver.warm
+                solver.qp.solve(x0, y0, z0)
+            else:
+                solver.qp.settings.initial_guess = solver.cold
+                solver.qp.solve()
+        except (RuntimeError, ValueError) as e:  # bindings raise these on bad input
+            raise PlannerError(
+                f"ProxSuite could not solve the receding QP at knot {k0}: {e}"
+            ) from e
+        ok, status, x, violation = self._check(solver, qp)
+        iterations = int(solver.qp.results.info.iter)
+        if not ok and s.warm_start:
+            # A warm start can mislead ProxQP's infeasibility detection (seen once in
+            # about 30 re-plans from noisy states, where the cold solve succeeds): retry cold.
+            solver.qp.settings.initial_guess = solver.cold
+            solver.qp.solve()
+            ok, status, x, violation = self._check(solver, qp)
+            iterations += int(solver.qp.results.info.iter)
+            self.stats.cold_retries += 1
+        return _Solved(ok, status, x, violation, iterations, new, solver)
 
     @staticmethod
     def _check(solver: _Solver, qp: WindowQP) -> tuple[bool, str, np.ndarray, float]:
@@ -687,11 +752,12 @@ class RecedingPlanner:
         return ok and violation <= FEASIBILITY_TOLERANCE, status, x, violation
 
     def initial_state(
-        self, k0: int, com: np.ndarray, com_velocity: np.ndarray
+        self, k0: int, com: np.ndarray, com_velocity: np.ndarray, *, fraction: float = 1.0
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The window's initial CoM (x, y) and velocity from the measured ones: the plan's
-        state at k0 with its DCM moved by the measured DCM error less the dead band, and
-        the plan's stable mode; also returns the DCM error (x, y). [m, m/s, m]"""
+        state at k0 with its DCM moved by ``fraction`` of the measured DCM error less the
+        dead band, and the plan's stable mode; also returns the DCM error (x, y).
+        [m, m/s, m]"""
         omega = self.problem.omega
         c_plan, cd_plan = self.plan.com[k0], self.plan.com_velocity[k0]
         xi_plan = c_plan + cd_plan / omega
@@ -699,7 +765,7 @@ class RecedingPlanner:
         measured = np.asarray(com, float)[:2] + np.asarray(com_velocity, float)[:2] / omega
         error = measured - xi_plan
         band = self.settings.dcm_deadband
-        xi = xi_plan + np.sign(error) * np.maximum(np.abs(error) - band, 0.0)
+        xi = xi_plan + fraction * np.sign(error) * np.maximum(np.abs(error) - band, 0.0)
         return 0.5 * (xi + zeta), 0.5 * omega * (xi - zeta), error
 
     def _warm(self, qp: WindowQP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

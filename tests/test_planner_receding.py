@@ -181,3 +181,44 @@ def test_settings_are_validated(g1):
     _, receding = _walk(g1, 70.0, 30.0)
     with pytest.raises(planner.PlannerError, match="re-plan knot 1 out of range"):
         receding.build(1, np.zeros(2), np.zeros(2))
+
+
+def test_an_infeasible_window_falls_back_to_the_largest_feasible_dcm_error(g1):
+    # A lateral DCM error of 30 cm at 5.0 s (0.5 m/s): no footholds catch it within the
+    # window. Without the fallback the re-plan fails and keeps the reference; with it the
+    # window starts from the largest fraction of the error that is feasible.
+    settings = dict(dcm_deadband=0.02)
+    k0 = 50
+    error = np.array([0.0, 0.30])
+    results = {}
+    for steps in (0, 6):
+        offline, receding = _walk(g1, 70.0, 30.0, planner.RecedingSettings(
+            fallback_steps=steps, **settings))
+        omega = offline.omega
+        c = np.array(offline.com[k0])
+        cd = np.array(offline.com_velocity[k0]) + omega * error  # the DCM moves by `error`
+        results[steps] = (receding.replan(k0, c, cd), receding, offline, c, cd)
+    plain, receding0, _, _, _ = results[0]
+    assert not plain.solved and plain.fraction == 1.0
+    assert receding0.stats.fallbacks == 0
+    r, receding, offline, c, cd = results[6]
+    assert r.solved and 0.0 < r.fraction < 1.0 and receding.stats.fallbacks == 1
+    # The kept window is feasible and starts from the scaled DCM error.
+    xi = receding.plan.com[k0] + receding.plan.com_velocity[k0] / offline.omega
+    xi_off = offline.com[k0] + offline.com_velocity[k0] / offline.omega
+    np.testing.assert_allclose(xi - xi_off, [0.0, r.fraction * (0.30 - 0.02)], atol=1e-6)
+    assert r.max_violation <= FEASIBILITY_TOLERANCE
+    # Bisection: a fraction 1/64 larger is infeasible.
+    _, probe = _walk(g1, 70.0, 30.0, planner.RecedingSettings(**settings))
+    larger = 0.02 + (r.fraction + 1.0 / 64) * (0.30 - 0.02)
+    cd2 = np.array(offline.com_velocity[k0]) + offline.omega * np.array([0.0, larger])
+    assert not probe.replan(k0, c, cd2).solved
+    # The footholds moved towards the error (to the left, +y).
+    assert (receding.plan.footholds_xy[:, 1] - offline.footholds_xy[:, 1]).max() > 0.02
+
+
+def test_fallback_steps_must_be_a_whole_number():
+    with pytest.raises(planner.PlannerError, match="fallback_steps"):
+        planner.RecedingSettings(fallback_steps=-1)
+    with pytest.raises(planner.PlannerError, match="fallback_steps"):
+        planner.RecedingSettings(fallback_steps=2.5)
