@@ -3,9 +3,11 @@
 After Khadiv et al. 2017, "Pattern generation for walking on slippery terrains": one
 QP over the whole walk whose costs trade velocity tracking (α) against ZMP centring (β)
 and required friction (γ), per axis, under ZMP-in-support, reachable-step and
-polyhedral friction-cone constraints, solved with ProxSuite.
+polyhedral friction-cone constraints, solved with ProxSuite. `push_capacity` bounds the
+push a plan can recover from (the LIPM's capture condition).
 """
 
+from ._capacity import PushCapacity, push_capacity
 from ._errors import PlannerError
 from ._lipm import GRAVITY
 from ._plan import FootState, Footstep, Plan, PlanSample
@@ -33,6 +35,7 @@ __all__ = [
     "PlannerError",
     "PlannerProblem",
     "PlannerQP",
+    "PushCapacity",
     "RecedingPlanner",
     "RecedingSettings",
     "RecedingStats",
@@ -42,5 +45,6 @@ __all__ = [
     "WindowQP",
     "build_problem",
     "plan",
+    "push_capacity",
     "solve_proxqp",
 ]

@@ -157,6 +157,55 @@ def plot_rcof(
     return ax
 
 
+def plot_push_capacity(
+    plan: Plan,
+    capacities: list,
+    ax: Axes | None = None,
+    *,
+    adapted: list | None = None,
+    force: float | None = None,
+) -> Axes:
+    """The largest recoverable push (`planner.push_capacity`) against its start time.
+
+    Args:
+        capacities: `PushCapacity` with the plan's footholds, one per start.
+        adapted: the same starts with the footholds adapted (drawn dashed).
+        force: a push force to compare with, drawn as a line. [N]
+    """
+    ax = _axes(ax, (8, 3.5))
+    starts = [c.start for c in capacities]
+    # Single-support phases, coloured by the stance foot.
+    lo, hi = min(starts), max(starts)
+    grid = np.linspace(lo, hi, max(2, round((hi - lo) / 0.005) + 1))
+    stance = [plan.sample(t).stance for t in grid]
+    k = 0
+    while k < len(grid):
+        j = k
+        while j + 1 < len(grid) and stance[j + 1] is stance[k]:
+            j += 1
+        if stance[k] is not None:
+            ax.axvspan(grid[k], grid[j], color=_SIDE_COLOR[stance[k]], alpha=0.1, linewidth=0)
+        k = j + 1
+    d = capacities[0].direction
+    ax.plot(starts, [c.force for c in capacities], "o-", color="tab:blue", markersize=3,
+            label="plan's footholds")
+    if adapted:
+        ax.plot([c.start for c in adapted], [c.force for c in adapted], "s--",
+                color="tab:green", markersize=3, label="footholds adapted")
+    if force is not None:
+        ax.axhline(force, color="tab:red", linestyle=":", label=f"{force:g} N")
+    ax.set_xlabel("push start [s] (shaded: single support, blue left / red right stance)")
+    ax.set_ylabel("largest force [N]")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title(
+        f"LIPM push capacity, direction ({d[0]:+.2f}, {d[1]:+.2f}), "
+        f"{capacities[0].duration:g} s pushes, {capacities[0].mass:.1f} kg"
+    )
+    ax.legend(loc="upper left", fontsize="small")
+    ax.grid(True, linewidth=0.3)
+    return ax
+
+
 def save_figures(
     plan: Plan,
     directory,
