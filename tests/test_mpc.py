@@ -399,6 +399,14 @@ def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
     assert result["mpc"]["iterations_per_solve"] == 2
     assert result["mpc"]["iterations"] > 1.5 * result["mpc"]["solves"]
     assert result["friction"] == 0.8 and result["pushes"][0]["force"] == [0.0, 20.0, 0.0]
+    # The summary puts the push next to what the plan could take in the LIPM.
+    cap = result["pushes"][0]["lipm_capacity"]
+    plan = planner.Plan.from_json((out / "plan.json").read_text())
+    ref = planner.push_capacity(plan, robots.load("g1").mass, start=0.5, duration=0.1)
+    assert cap["horizontal_force"] == 20.0
+    assert cap["force_fixed"] == pytest.approx(ref.force, rel=1e-9)
+    assert cap["force_fixed"] > 20.0
+    assert cap["force_adapted"] >= cap["force_fixed"]
     assert 0.0 <= result["tracking"] < 0.05  # v_des = 0: only the sway
     assert abs(result["final_com_height"] - 0.68) < 0.03
     for name in ("episode.npz", "plan.json", "summary.json", "com_velocity.png",
@@ -429,6 +437,8 @@ def test_walk_command_writes_log_figures_and_json(tmp_path, capsys):
         (["--angular-momentum", "-1"], "--angular-momentum -1"),
         (["--angular-momentum-x", "-1"], "--angular-momentum-x -1"),
         (["--foot-vertical", "nan"], "--foot-vertical nan"),
+        (["--foot-velocity", "-1"], "--foot-velocity -1"),
+        (["--foot-vertical-velocity", "inf"], "--foot-vertical-velocity inf"),
         (["--horizon", "0.33"], "horizon=0.33 s"),
         (["--torsion-friction", "-1"], "--torsion-friction -1"),
         (["--contact-friction", "0"], "--contact-friction 0"),
@@ -523,13 +533,15 @@ def test_mpc_options_and_the_crouched_robot_file_reach_the_controller():
     args = p.parse_args(["--horizon", "0.8", "--joint-limits", "1e4", "--angular-momentum", "3",
                          "--multiple-shooting", "--iterations", "5", "--torsion-friction",
                          "0.5", "--locked-gains", "500,10", "--contact-friction", "0.15",
-                         "--angular-momentum-x", "10", "--foot-vertical", "100"])
+                         "--angular-momentum-x", "10", "--foot-vertical", "100",
+                         "--foot-velocity", "20", "--foot-vertical-velocity", "90"])
     settings = mpc_settings_from_args(args)
     assert (settings.horizon, settings.knots, settings.iterations) == (0.8, 40, 5)
     assert (settings.locked_kp, settings.locked_kd) == (500.0, 10.0)
     weights = settings.resolve_weights(crouched)
     assert (weights.joint_limits, weights.angular_momentum) == (1e4, 3.0)
     assert (weights.angular_momentum_x, weights.foot_vertical) == (10.0, 100.0)
+    assert (weights.foot_velocity, weights.foot_vertical_velocity) == (20.0, 90.0)
     assert weights.torsion_friction == 0.5
     assert weights.friction == 0.15
     assert weights.com == wbc.default_weights(crouched).com

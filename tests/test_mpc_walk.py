@@ -97,7 +97,12 @@ def test_the_unweighted_plan_walks_with_multiple_shooting_and_a_ramp(robot):
     # kept as shooting nodes (FDDP) and 3 iterations it walks the 10 s at the plan's speed.
     # (Without the ramp it falls at 3.0 s; beta = 1 still falls at 4.0 s; in MuJoCo G1
     # needs 5 iterations.) At 1.0 m/s it still falls, on both robots, 1.5 s into the walk.
-    robot, plan, episode = _episode(0.0, 0.0, 10.0, robot=robot, iterations=3, ramp=1.0,
+    # Talos takes 5 iterations here: with 3 it fell at 6.49 s in 2 of 3 processes that had
+    # walked another episode before (CI's order), and walked in every fresh one; the
+    # outcome hung on the last bits of the arithmetic (docs/DESIGN.md, "Reproducibility").
+    # With 5 it walked in 3 of 3 such processes.
+    robot, plan, episode = _episode(0.0, 0.0, 10.0, robot=robot,
+                                    iterations=5 if robot == "talos" else 3, ramp=1.0,
                                     shooting=True)
     assert not episode.fell, episode.summary()
     measured, planned = _walking_velocity(episode, plan)

@@ -106,26 +106,57 @@ def test_weights_are_validated():
     assert w.com == 5.0
 
 
-def test_the_roll_weight_of_the_angular_momentum_prices_its_world_x_component_alone(robot):
-    # angular_momentum_x is added on L_x only: 0.5 (w + w_x) L_x² + 0.5 w (L_y² + L_z²).
-    import pinocchio as pin
-
+def _random_state(robot, seed):
+    """The dynamics and a random state 0.3 away from standing, its (q, v), a zero control."""
     dyn = wbc.MultibodyDynamics(robot)
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     st = dyn.state
     x = st.integrate(
         np.concatenate([robot.q_standing, np.zeros(robot.nv)]), 0.3 * rng.standard_normal(st.ndx)
     )
-    u = np.zeros(dyn.nu)
-    q, v = x[: robot.nq], x[robot.nq :]
+    return dyn, x, x[: robot.nq], x[robot.nq :], np.zeros(dyn.nu)
+
+
+def _term_value(robot, dyn, weights, sides, x, u, name):
+    """The value of cost term ``name`` at (x, u) in a stage standing on ``sides``."""
+    contacts = wbc.ContactSet.at(robot, robot.q_standing, sides)
+    stage = wbc.ContactStage(dyn, wbc.whole_body_costs(dyn, weights), contacts, dt=0.01)
+    data = stage.create_data()
+    stage.calc(data, x, u)
+    return data.costs.values[stage.costs.terms.index(stage.costs[name])]
+
+
+def test_the_vertical_foot_velocity_weight_prices_the_z_component_alone(robot):
+    # foot_vertical_velocity is added on v_z only: 0.5 (w + w_z) v_z² + 0.5 w (v_x² + v_y²)
+    # for each foot's sole-frame linear velocity (world-aligned), and without it the term
+    # is the plain quadratic of before.
+    import pinocchio as pin
+
+    dyn, x, q, v, u = _random_state(robot, 4)
+    data_pin = robot.model.createData()
+    pin.forwardKinematics(robot.model, data_pin, q, v)
+    pin.updateFramePlacements(robot.model, data_pin)
+    foot = robot.foot(Side.LEFT)
+    vel = pin.getFrameVelocity(robot.model, data_pin, foot.frame_id,
+                               pin.LOCAL_WORLD_ALIGNED).linear
+    assert abs(vel[2]) > 0.05 and abs(vel[0]) > 0.05  # both parts matter
+    for w, wz in ((10.0, 90.0), (0.0, 30.0), (10.0, 0.0)):
+        weights = wbc.WholeBodyWeights(foot_velocity=w, foot_vertical_velocity=wz)
+        value = _term_value(robot, dyn, weights, [Side.RIGHT], x, u, "left_foot_velocity")
+        expected = 0.5 * ((w + wz) * vel[2] ** 2 + w * (vel[0] ** 2 + vel[1] ** 2))
+        np.testing.assert_allclose(value, expected, rtol=1e-9)
+
+
+def test_the_roll_weight_of_the_angular_momentum_prices_its_world_x_component_alone(robot):
+    # angular_momentum_x is added on L_x only: 0.5 (w + w_x) L_x² + 0.5 w (L_y² + L_z²).
+    import pinocchio as pin
+
+    dyn, x, q, v, u = _random_state(robot, 3)
     L = pin.computeCentroidalMomentum(robot.model, robot.model.createData(), q, v).angular
-    contacts = wbc.ContactSet.at(robot, robot.q_standing, [Side.LEFT, Side.RIGHT])
+    assert abs(L[0]) > 0.1 and abs(L[1]) > 0.1  # both parts matter
     for w, wx in ((2.0, 3.0), (0.0, 3.0), (2.0, 0.0)):
         weights = wbc.WholeBodyWeights(angular_momentum=w, angular_momentum_x=wx)
-        stage = wbc.ContactStage(dyn, wbc.whole_body_costs(dyn, weights), contacts, dt=0.01)
-        data = stage.create_data()
-        stage.calc(data, x, u)
-        value = data.costs.values[stage.costs.terms.index(stage.costs["angular_momentum"])]
+        value = _term_value(robot, dyn, weights, [Side.LEFT, Side.RIGHT], x, u,
+                            "angular_momentum")
         expected = 0.5 * ((w + wx) * L[0] ** 2 + w * (L[1] ** 2 + L[2] ** 2))
-        assert abs(L[0]) > 0.1 and abs(L[1]) > 0.1  # both parts matter
         np.testing.assert_allclose(value, expected, rtol=1e-9)

@@ -90,9 +90,16 @@ PAPER_SPEED_MPC: dict[str, Any] = {
 #: motion, on the 5 cm sole's outer edge; without the second a swing sole pitched 20 deg
 #: and struck the ground toe first in MuJoCo (docs/DESIGN.md, "Issue 14, eighth
 #: session"). Talos's 11 cm soles walk without them, and fell with the first (5.14 s).
+#: The swing feet's vertical velocity is tracked 10 times harder than by default (weight
+#: 10 + 90): the swing foot lagged its descent by 6 mm and struck the ground at about
+#: 0.3 m/s, 12 ms early, with normal forces of 4-6 body weights; with β = 70, γ = 0 the
+#: stance foot bounced off and the walk fell at 5.69 s. The whole foot velocity at 100
+#: walked that too, but fell MuJoCo's β = 0 walk at 7.99 s (docs/DESIGN.md, "Issue 14,
+#: ninth session").
 G1_PAPER_SPEED_MPC: dict[str, Any] = {
     **PAPER_SPEED_MPC,
-    "weights": {**PAPER_SPEED_MPC["weights"], "angular_momentum_x": 10.0, "foot_vertical": 100.0},
+    "weights": {**PAPER_SPEED_MPC["weights"], "angular_momentum_x": 10.0, "foot_vertical": 100.0,
+                "foot_vertical_velocity": 90.0},
 }
 
 

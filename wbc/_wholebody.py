@@ -4,7 +4,9 @@ Terms (Sec. II-B of the paper, after Erez et al. 2013), with their names in the
 `CostModel`:
 
 - ``com``, ``left_foot``, ``right_foot``: CoM and sole positions, smooth-abs. [m]
-- ``com_velocity``, ``left_foot_velocity``, ``right_foot_velocity``: quadratic. [m/s]
+- ``com_velocity``, ``left_foot_velocity``, ``right_foot_velocity``: quadratic; with
+  ``foot_vertical_velocity`` > 0 the feet's vertical component gets that weight added
+  (one term, weighted per component). [m/s]
 - ``dcm``: the horizontal capture point ``c + ċ / ω`` (ω of the robot's standing CoM
   height), quadratic; off by default (``dcm``, ``terminal_dcm``). With
   ``terminal_com_scale`` < 1 the terminal knot tracks the capture point instead of
@@ -81,6 +83,7 @@ class WholeBodyWeights:
     foot_smoothing: float = 0.01  # [m]
     com_velocity: float = 10.0
     foot_velocity: float = 10.0
+    foot_vertical_velocity: float = 0.0  # added on the swing feet's vertical velocity alone
     torque: float = 1e-4
     joint_velocity: float = 1e-2
     pelvis_angular_velocity: float = 1.0
@@ -177,6 +180,13 @@ def whole_body_costs(
         ),
     ]
     placements = robot.sole_placements(robot.q_standing)
+    # One term for both foot-velocity weights: the vertical component gets the sum (and
+    # without the vertical one the plain quadratic of before).
+    foot_velocity, foot_shares = _component_added(w.foot_velocity, w.foot_vertical_velocity, 2)
+
+    def foot_velocity_activation() -> Quadratic:
+        return Quadratic() if w.foot_vertical_velocity == 0 else Quadratic(foot_shares)
+
     for name, foot in feet.items():
         terms += [
             CostTerm(
@@ -188,7 +198,8 @@ def whole_body_costs(
             CostTerm(
                 f"{name}_foot_velocity",
                 FrameVelocityResidual(foot.frame_id),
-                scale * w.foot_velocity,
+                scale * foot_velocity,
+                foot_velocity_activation(),
             ),
             CostTerm(
                 f"{name}_foot_yaw_rate",
@@ -270,17 +281,23 @@ def whole_body_costs(
                 )
             )
     # One term for both weights: the world-x component gets the sum.
-    total = w.angular_momentum + w.angular_momentum_x
-    share = w.angular_momentum / total if total > 0 else 1.0
+    total, shares = _component_added(w.angular_momentum, w.angular_momentum_x, 0)
     terms.append(
         CostTerm(
-            "angular_momentum",
-            CentroidalAngularMomentumResidual(m),
-            scale * total,
-            Quadratic(np.array([1.0, share, share])),
+            "angular_momentum", CentroidalAngularMomentumResidual(m), scale * total,
+            Quadratic(shares),
         )
     )
     return CostModel(terms)
+
+
+def _component_added(base: float, extra: float, component: int) -> tuple[float, np.ndarray]:
+    """The weight and per-component activation weights of one 3-vector term holding two
+    weights: ``base`` on every component and ``extra`` added on ``component``."""
+    total = base + extra
+    shares = np.full(3, base / total if total > 0 else 1.0)
+    shares[component] = 1.0
+    return total, shares
 
 
 def set_references(

@@ -212,6 +212,27 @@ def parse_simulator(name: str) -> Simulator:
         raise TuneError(f"unknown --sim {name!r}; valid: {valid}") from None
 
 
+#: The MPC's cost-weight options (``--joint-limits`` ...): flag and help; each becomes a
+#: `wbc.WholeBodyWeights` override of the field named like the flag.
+_WEIGHT_OPTIONS: tuple[tuple[str, str], ...] = (
+    ("--joint-limits", "weight (penalty ρ) of the joint position limits in the prediction "
+     "(default 0: off; 1e4 with --contact-constraints augmented_lagrangian)"),
+    ("--angular-momentum", "weight of the centroidal angular momentum in the prediction "
+     "(default 0: off)"),
+    ("--angular-momentum-x", "weight added on the angular momentum's world-x (roll) "
+     "component alone (default 0: off; 10 in the 1.0 m/s walks: its rate puts the CoP on "
+     "the outer sole edge)"),
+    ("--foot-vertical", "weight keeping the soles' z axes vertical in the prediction "
+     "(default: wbc.WholeBodyWeights, 10; 100 in the 1.0 m/s walks: a swing sole pitched "
+     "20 deg and struck the ground toe first)"),
+    ("--foot-velocity", "weight of the swing feet's velocity tracking in the prediction "
+     "(default: wbc.WholeBodyWeights, 10)"),
+    ("--foot-vertical-velocity", "weight added on the swing feet's vertical velocity alone "
+     "(default 0: off; 90 in G1's 1.0 m/s walks: the swing foot lagged its descent and "
+     "struck the ground at 0.3 m/s)"),
+)
+
+
 def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
     """The MPC options shared by ``walk`` and ``bench mpc``."""
     p.add_argument("--iterations", type=int, default=None, metavar="N",
@@ -224,20 +245,8 @@ def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
                    choices=("penalty", "augmented_lagrangian"),
                    help="how the prediction keeps its contact wrenches in the sole's CoP "
                    "box and friction pyramid (default: wbc.MPCSettings, penalty)")
-    p.add_argument("--joint-limits", type=float, default=None, metavar="W",
-                   help="weight (penalty ρ) of the joint position limits in the prediction "
-                   "(default 0: off; 1e4 with --contact-constraints augmented_lagrangian)")
-    p.add_argument("--angular-momentum", type=float, default=None, metavar="W",
-                   help="weight of the centroidal angular momentum in the prediction "
-                   "(default 0: off)")
-    p.add_argument("--angular-momentum-x", type=float, default=None, metavar="W",
-                   help="weight added on the angular momentum's world-x (roll) component "
-                   "alone (default 0: off; 10 in the 1.0 m/s walks: its rate puts the "
-                   "CoP on the outer sole edge)")
-    p.add_argument("--foot-vertical", type=float, default=None, metavar="W",
-                   help="weight keeping the soles' z axes vertical in the prediction "
-                   "(default: wbc.WholeBodyWeights, 10; 100 in the 1.0 m/s walks: a swing "
-                   "sole pitched 20 deg and struck the ground toe first)")
+    for flag, text in _WEIGHT_OPTIONS:
+        p.add_argument(flag, type=float, default=None, metavar="W", help=text)
     p.add_argument("--horizon", type=float, default=None, metavar="S",
                    help="prediction horizon, a multiple of the 20 ms knots (default: "
                    "wbc.MPCSettings, 0.4 s)")
@@ -274,17 +283,15 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
 
     Raises:
         TuneError: ``--iterations`` below 1, ``--joint-limits``, ``--angular-momentum``,
-            ``--angular-momentum-x``, ``--foot-vertical`` or ``--torsion-friction``
-            negative or not finite, ``--contact-friction`` not positive, a bad
-            ``--locked-gains``.
+            ``--angular-momentum-x``, ``--foot-vertical``, ``--foot-velocity``,
+            ``--foot-vertical-velocity`` or ``--torsion-friction`` negative or not finite,
+            ``--contact-friction`` not positive, a bad ``--locked-gains``.
     """
     shooting = bool(getattr(args, "multiple_shooting", False))
     constraints = getattr(args, "contact_constraints", None)
+    fields = [flag[2:].replace("-", "_") for flag, _ in _WEIGHT_OPTIONS] + ["torsion_friction"]
     overrides = {
-        field: getattr(args, field, None)
-        for field in ("joint_limits", "angular_momentum", "angular_momentum_x",
-                      "foot_vertical", "torsion_friction")
-        if getattr(args, field, None) is not None
+        field: getattr(args, field) for field in fields if getattr(args, field, None) is not None
     }
     contact_friction = getattr(args, "contact_friction", None)
     if contact_friction is not None:

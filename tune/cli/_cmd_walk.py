@@ -108,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
              "angular_momentum": mpc.weights.angular_momentum,
              "angular_momentum_x": mpc.weights.angular_momentum_x,
              "foot_vertical": mpc.weights.foot_vertical,
+             "foot_velocity": mpc.weights.foot_velocity,
+             "foot_vertical_velocity": mpc.weights.foot_vertical_velocity,
              "torsion_friction": mpc.weights.torsion_friction,
              "contact_friction": mpc.weights.friction,
              "locked_gains": [mpc.settings.locked_kp, mpc.settings.locked_kd],
@@ -121,6 +123,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if result.replanning is not None:
         summary["replan"] = result.replanning.summary()
+    for row, push in zip(summary["pushes"], episode.pushes, strict=True):
+        row["lipm_capacity"] = _lipm_capacity(plan, robot.mass, push)
     files[2].write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))
@@ -137,6 +141,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"time      {episode.wall_s:.1f} s wall, real-time factor "
           f"{summary['realtime_factor']:.2f} ({summary['wall_per_sim_s']:.2f} s wall per "
           f"simulated s); {stats.solves} solves, {stats.failures} failed")
+    for row in summary["pushes"]:
+        cap = row["lipm_capacity"]
+        if cap is not None:
+            print(f"push      {cap['horizontal_force']:.1f} N at {row['start']:g} s for "
+                  f"{row['duration']:g} s; the plan's LIPM capacity along it "
+                  f"{cap['force_fixed']:.1f} N (footholds adapted {cap['force_adapted']:.1f} N)")
     if "replan" in summary:
         rp = summary["replan"]
         print(f"replan    {rp['replans']} re-plans, {rp['failures']} failed, median "
@@ -144,3 +154,19 @@ def run(args: argparse.Namespace) -> int:
               f"{rp['max_foothold_change']:.3f} m")
     print("files     " + ", ".join(summary["files"]))
     return 0
+
+
+def _lipm_capacity(plan, mass: float, push) -> dict | None:
+    """The largest push along ``push``'s horizontal direction, at its start and for its
+    duration, that the plan can recover from in the LIPM (`planner.push_capacity`), with
+    the plan's footholds and adapted; None for a vertical push or one after the plan."""
+    import planner
+
+    fx, fy = float(push.force[0]), float(push.force[1])
+    if math.hypot(fx, fy) == 0.0 or not 0.0 <= push.start < plan.duration:
+        return None
+    kw = dict(start=push.start, duration=push.duration, direction=(fx, fy))
+    fixed = planner.push_capacity(plan, mass, **kw)
+    adapted = planner.push_capacity(plan, mass, adapt_footholds=True, **kw)
+    return {"horizontal_force": math.hypot(fx, fy), "force_fixed": fixed.force,
+            "force_adapted": adapted.force}
