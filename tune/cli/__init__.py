@@ -26,6 +26,10 @@ COMMANDS: tuple[str, ...] = (
 )
 #: Benchmarks ``robustwalk bench NAME`` knows.
 BENCHES: tuple[str, ...] = ("planner", "sim", "ilqg", "mpc", "tune")
+#: Options whose value is a comma-separated vector that may start with a minus sign
+#: (``--push -60,0,0@4.9:0.2``, a backward push): argparse would read such a value as an
+#: option and stop with "expected one argument".
+_SIGNED_VECTORS: frozenset[str] = frozenset({"--push", "--push-direction"})
 
 
 class CLIError(Exception):
@@ -90,9 +94,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _join_signed_vectors(argv: Sequence[str]) -> list[str]:
+    """``--push -60,0,0@4.9:0.2`` as ``--push=-60,0,0@4.9:0.2`` (see `_SIGNED_VECTORS`)."""
+    out: list[str] = []
+    items = list(argv)
+    i = 0
+    while i < len(items):
+        item = items[i]
+        value = items[i + 1] if i + 1 < len(items) else ""
+        if item in _SIGNED_VECTORS and len(value) > 1 and value[0] == "-" and (
+            value[1].isdigit() or value[1] == "."
+        ):
+            out.append(f"{item}={value}")
+            i += 2
+            continue
+        out.append(item)
+        i += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_signed_vectors(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(
         level=logging.WARNING - 10 * min(args.verbose, 2),
         format="%(levelname)s %(name)s: %(message)s",
