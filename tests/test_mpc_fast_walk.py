@@ -1,6 +1,6 @@
 """The paper's speed: G1 walks the scenario-1 profile at v_des = 1.0 m/s with the
-unweighted plan (alpha = 1, beta = gamma = 0) in PyBullet and MuJoCo, and in PyBullet
-under sensor noise (issue 14's acceptance 1; why not Talos: below), and on the paper's
+unweighted plan (alpha = 1, beta = gamma = 0) in PyBullet and MuJoCo, Talos in PyBullet
+(issue 14's acceptance 1), G1 in PyBullet under sensor noise, and on the paper's
 slippery floor.
 
 What it takes, each measured to be needed (docs/DESIGN.md, "Issue 14, fifth session"):
@@ -41,18 +41,32 @@ FAST_WALK = wbc.MPCSettings(
 )
 
 
-#: (robot, simulator, gait options): G1 crouched on the 0.35 + 0.05 s cadence with a 3 cm
-#: apex. Talos walks 1.0 m/s too (default cadence, 9 cm apex: the README's command), but
-#: on a knife edge: in a fresh process it walks (0.998 m/s), after these two walks in the
-#: same process (the last bits of NumPy's sums differ, docs/DESIGN.md, "Reproducibility")
-#: it fell at 5.03 s, so it is not a test. MuJoCo is again: with the roll weight of the
-#: angular momentum and the flatter soles it walked without noise and in 4 of 4 noise
-#: draws (before: 1 of 4, falls at 3.76-3.91 s; docs/DESIGN.md, "Issue 14, eighth
-#: session").
+#: Talos's (tune.PAPER_SPEED_MPC): the same without the roll weight of the angular
+#: momentum (it fell at 5.14 s with it) and with the default foot weights.
+TALOS_WALK = wbc.MPCSettings(
+    horizon=0.8,
+    iterations=5,
+    multiple_shooting=True,
+    contact_constraints="augmented_lagrangian",
+    weight_overrides={"joint_limits": 1e4, "torsion_friction": 0.5},
+    locked_kp=500.0,
+    locked_kd=10.0,
+)
+
+
+#: (robot, simulator, gait options, MPC): G1 crouched on the 0.35 + 0.05 s cadence with a
+#: 3 cm apex; Talos on the default cadence with a 9 cm apex (the README's command). MuJoCo
+#: walks G1 again: with the roll weight of the angular momentum and the flatter soles it
+#: walked without noise and in 4 of 4 noise draws (before: 1 of 4, falls at 3.76-3.91 s;
+#: docs/DESIGN.md, "Issue 14, eighth session"). Talos's walk is the one closest to its
+#: edge: after the two G1 walks in the same process it fell at 5.03 s; in a fresh process
+#: it walks (0.997 m/s), and its margin is measured with noise (docs/DESIGN.md, "Issue 14,
+#: tenth session").
 GAIT = dict(step_duration=0.35, double_support=0.05, dt=0.05, lift_height=0.03)
 CASES = {
     "g1-pybullet": (CROUCHED_G1, "pybullet", GAIT, FAST_WALK),
     "g1-mujoco": (CROUCHED_G1, "mujoco", GAIT, FAST_WALK),
+    "talos-pybullet": ("talos", "pybullet", {"lift_height": 0.09}, TALOS_WALK),
 }
 
 
