@@ -333,8 +333,21 @@ class RecedingPlanner:
         return np.round(np.array(ks, dtype=float) * self.dt, 9)
 
     # ---------------------------------------------------------------- build
-    def build(self, k0: int, com: np.ndarray, com_velocity: np.ndarray) -> WindowQP:
-        """The window QP at knot ``k0`` from the measured CoM (x, y) [m] and velocity [m/s]."""
+    def build(
+        self,
+        k0: int,
+        com: np.ndarray,
+        com_velocity: np.ndarray,
+        disturbance: np.ndarray | None = None,
+    ) -> WindowQP:
+        """The window QP at knot ``k0`` from the measured CoM (x, y) [m] and velocity [m/s].
+
+        ``disturbance`` (shape (N + 1, 2), at every knot of the walk; None: zero) is a
+        known horizontal external force on the CoM as the ZMP shift it amounts to in the
+        LIPM, d = f / (m ω²) [m]: c̈ = ω² (c − z + d). The window's dynamics carry it
+        (the ZMP knots z stay where the contact forces act: in the support boxes, in
+        the friction cone's c − z); only the QP's vectors change.
+        """
         if not self.first_knot <= k0 < self.last_knot:
             raise PlannerError(
                 f"re-plan knot {k0} out of range: valid {self.first_knot} <= k0 < "
@@ -393,6 +406,15 @@ class RecedingPlanner:
         z_plan = plan.zmp
         c_meas = np.asarray(com, float)[:2]
         cd_meas = np.asarray(com_velocity, float)[:2]
+        if disturbance is not None:
+            disturbance = np.asarray(disturbance, float)
+            if disturbance.shape != (n_total + 1, 2) or not np.all(np.isfinite(disturbance)):
+                raise PlannerError(
+                    f"disturbance must be a finite array of shape ({n_total + 1}, 2) (a ZMP "
+                    f"shift per knot of the walk), got shape {disturbance.shape}"
+                )
+            if not np.any(disturbance[k0 : ke + 1]):
+                disturbance = None
 
         h = np.zeros((2 * nv, 2 * nv))
         g = np.zeros(2 * nv)
@@ -419,6 +441,12 @@ class RecedingPlanner:
                 rhs_xi0 -= powers[nw] * xi_plan[a]
             gzeta = np.hstack([m_zeta[1:, 1:], np.zeros((nw, mf + ns))])
             zeta_c = powers[1:] * zeta0 + m_zeta[1:, 0] * z0
+            if disturbance is not None:
+                # The modes are affine in the ZMP knots; the force replaces z by z − d.
+                da = disturbance[k0 : ke + 1, a]
+                xi_c = xi_c - gxi[:, :nw] @ da[1:] - m_xi[1:, 0] * da[0]
+                zeta_c = zeta_c - m_zeta[1:, 1:] @ da[1:] - m_zeta[1:, 0] * da[0]
+                rhs_xi0 += row_xi0[a * nv : a * nv + nw] @ da[1:] + m_xi[0, 0] * da[0]
             c0 = 0.5 * (xi_c + zeta_c)
             cd0 = 0.5 * omega * (xi_c - zeta_c)
             gc = 0.5 * (gxi + gzeta)
@@ -436,7 +464,10 @@ class RecedingPlanner:
                 r2[a * nv : a * nv + nw] = m_zeta[nw, 1:]
                 r2[a * nv + nw - 1] -= 1.0
                 eq_rows.append(r2)
-                eq_rhs.append(-(powers[nw] * zeta0 + m_zeta[nw, 0] * z0))
+                rest = -(powers[nw] * zeta0 + m_zeta[nw, 0] * z0)
+                if disturbance is not None:
+                    rest += m_zeta[nw, 1:] @ da[1:] + m_zeta[nw, 0] * da[0] - da[nw]
+                eq_rhs.append(rest)
                 eq_ids.append(("rest", a))
                 if CENTERED_REST:
                     r3 = np.zeros(2 * nv)
@@ -634,19 +665,26 @@ class RecedingPlanner:
 
     # ---------------------------------------------------------------- solve
     def replan(
-        self, k0: int, com: np.ndarray, com_velocity: np.ndarray, *, t: float | None = None
+        self,
+        k0: int,
+        com: np.ndarray,
+        com_velocity: np.ndarray,
+        *,
+        t: float | None = None,
+        disturbance: np.ndarray | None = None,
     ) -> ReplanResult:
         """Re-plan from the measured CoM (x, y) [m] and velocity [m/s] at knot ``k0``.
 
         ``t`` is the time the references switch (default k0 dt): the previous reference
-        is blended into the new plan from there. Never raises on a failed solve: the
+        is blended into the new plan from there. ``disturbance``: a known external force
+        as a ZMP shift per knot (see `build`). Never raises on a failed solve: the
         result then carries the previous reference and ``solved`` False.
         """
         t_start = time.perf_counter()
         s = self.settings
         measured = (com, com_velocity)
         com, com_velocity, error = self.initial_state(k0, *measured)
-        qp = self.build(k0, com, com_velocity)
+        qp = self.build(k0, com, com_velocity, disturbance)
         t_solve = time.perf_counter()
         got = self._solve(qp, k0)
         new, iterations = got.new, got.iterations
@@ -658,7 +696,7 @@ class RecedingPlanner:
             for _ in range(s.fallback_steps):
                 mid = 0.5 * (lo + hi)
                 c_f, cd_f, _ = self.initial_state(k0, *measured, fraction=mid)
-                qp_f = self.build(k0, c_f, cd_f)
+                qp_f = self.build(k0, c_f, cd_f, disturbance)
                 tried = self._solve(qp_f, k0)
                 iterations += tried.iterations
                 last_kept = tried.ok

@@ -222,3 +222,35 @@ def test_fallback_steps_must_be_a_whole_number():
         planner.RecedingSettings(fallback_steps=-1)
     with pytest.raises(planner.PlannerError, match="fallback_steps"):
         planner.RecedingSettings(fallback_steps=2.5)
+
+
+def test_a_known_force_enters_the_windows_dynamics(g1):
+    # A sideways push known to the re-planner (15 N for 1 s from knot k, as the ZMP shift
+    # d = f / (m ω²) it is for the LIPM): the window's CoM follows c̈ = ω² (c − z + d)
+    # exactly, its ZMP stays in the soles, and the free footholds move with the push.
+    offline, receding = _walk(g1, 70.0, 30.0, planner.RecedingSettings(dcm_deadband=0.0))
+    k, omega, dt = 40, receding.problem.omega, receding.dt
+    d = np.zeros((receding.n + 1, 2))
+    d[k : k + round(1.0 / dt), 1] = 15.0 / (g1.mass * omega**2)
+    result = receding.replan(k, offline.com[k], offline.com_velocity[k], disturbance=d)
+    assert result.solved and result.max_violation <= FEASIBILITY_TOLERANCE
+    plan = receding.plan
+    from planner._lipm import interpolate
+
+    for j in range(k, k + result.window):
+        ze, ze1 = plan.zmp[j] - d[j], plan.zmp[j + 1] - d[j + 1]
+        c, cd, _, _ = interpolate(omega, plan.com[j], plan.com_velocity[j], ze, (ze1 - ze) / dt, dt)
+        np.testing.assert_allclose(c, plan.com[j + 1], atol=1e-7)
+        np.testing.assert_allclose(cd, plan.com_velocity[j + 1], atol=1e-7)
+    excess = np.abs(plan.zmp[k + 1 :] - plan.zmp_reference[k + 1 :]) - offline.zmp_half_extents
+    assert excess.max() <= 1e-5
+    moved = (plan.footholds_xy - offline.footholds_xy)[:, 1]
+    assert moved.max() > 0.02 and moved.min() > -1e-9  # towards the push (+y), by cm
+    # Zero force is no force: the same plan as without the argument.
+    _, again = _walk(g1, 70.0, 30.0, planner.RecedingSettings(dcm_deadband=0.0))
+    again.replan(k, offline.com[k], offline.com_velocity[k], disturbance=np.zeros_like(d))
+    _, plain = _walk(g1, 70.0, 30.0, planner.RecedingSettings(dcm_deadband=0.0))
+    plain.replan(k, offline.com[k], offline.com_velocity[k])
+    np.testing.assert_array_equal(again.plan.com, plain.plan.com)
+    with pytest.raises(planner.PlannerError, match=r"shape \(\d+, 2\).*got shape \(3, 2\)"):
+        plain.replan(k + 2, offline.com[k + 2], offline.com_velocity[k + 2], disturbance=d[:3])

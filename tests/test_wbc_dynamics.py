@@ -154,3 +154,39 @@ def test_state_integrate_difference_jacobians(robot):
         )
         np.testing.assert_allclose(j1[:, i], n1, atol=1e-6)
         np.testing.assert_allclose(j0[:, i], n0, atol=1e-6)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 1.2])
+@pytest.mark.parametrize("contact", ["none", "right", "double"])
+def test_a_known_push_enters_the_predicted_dynamics(robot, contact, yaw):
+    # A world-frame force f at the base: the linear momentum balance m c̈ = m g + Σ f_c + f
+    # holds with it, for any base orientation; without contact the CoM's acceleration
+    # changes by exactly f / m, in contact part of it goes
+    # into the soles' reaction.
+    dyn = MultibodyDynamics(robot, DynamicsSettings(baumgarte_kp=0.0, baumgarte_kd=50.0))
+    x, u = _point(robot, dyn, 4)
+    q, v = x[: dyn.nq].copy(), x[dyn.nq :]
+    q[3:7] = pin.Quaternion(pin.utils.rpyToMatrix(0.1, -0.05, yaw)).coeffs()
+    contacts = ContactSet.at(robot, q, SIDES[contact])
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, q)
+
+    def com_acceleration_and_contact_force():
+        a, *_, lam, _, _, _ = dyn.derivatives(q, v, u, contacts)
+        total = np.zeros(3)
+        for i, side in enumerate(contacts.sides):
+            rot = data.oMf[robot.foot(side).frame_id].rotation
+            total += rot @ np.asarray(lam)[6 * i : 6 * i + 3]
+        pin.centerOfMass(model, data, q, np.zeros_like(v), np.array(a))  # J_com a
+        return data.acom[0].copy(), total
+
+    a0 = dyn.acceleration(q, v, u, contacts).copy()
+    acc0, fc0 = com_acceleration_and_contact_force()
+    force = np.array([8.0, -15.0, 0.0])
+    dyn.external_force[:] = force
+    acc1, fc1 = com_acceleration_and_contact_force()
+    dyn.external_force[:] = 0.0
+    assert np.array_equal(dyn.acceleration(q, v, u, contacts), a0)  # zero force: as before
+    np.testing.assert_allclose(robot.mass * (acc1 - acc0), force + (fc1 - fc0), atol=1e-6)
+    if contact == "none":
+        np.testing.assert_allclose(acc1 - acc0, force / robot.mass, atol=1e-9)

@@ -2,12 +2,15 @@
 
 Dynamics of one knot, with ``nc`` soles in rigid 6D contact (nc = 0, 1, 2)::
 
-    M(q) a + h(q, v) = S^T u + J_c(q)^T λ,     J_c a + J̇_c v = -K_d J_c v - K_p e(q)
+    M(q) a + h(q, v) = S^T u + J_c(q)^T λ + J_b(q)^T f,     J_c a + J̇_c v = -K_d J_c v - K_p e(q)
 
 (Pinocchio's ``constraintDynamics``; K_d, K_p are the Baumgarte gains; the contact
 velocity and acceleration are spatial, in the sole frame). ``S^T u = (0_6, u)``: the
-controls are the actuated joints' torques, bounded by the effort limits. With no
-contact it is ``aba``. Integration is semi-implicit Euler::
+controls are the actuated joints' torques, bounded by the effort limits. ``f`` is a
+known external force (`MultibodyDynamics.external_force`, world frame, zero by default)
+at the floating base's origin: ``J_b^T f = (R^T f, 0_3, 0)``, R the base's orientation
+(its dependence on q is left out of the derivatives). With no contact it is ``aba``.
+Integration is semi-implicit Euler::
 
     v' = v + a dt,     q' = q ⊕ v' dt
 
@@ -162,6 +165,9 @@ class MultibodyDynamics:
         self.effort_limit = np.array(robot.effort_limit, dtype=float)
         self.prox = pin.ProximalSettings(1e-12, self.settings.damping, 1)
         self.tau = np.zeros(self.nv)
+        #: A known horizontal push on the robot (world frame, at the base's origin) that
+        #: the prediction carries at every knot. [N]
+        self.external_force = np.zeros(3)
         self._aba_data = self.model.createData()
         self._own = DynamicsData(self)  # for calls made outside a knot
 
@@ -184,13 +190,32 @@ class MultibodyDynamics:
                 c.joint2_placement = contacts.placements[side]
         return ws
 
+    def _generalized(self, q, u) -> np.ndarray:
+        """τ = S^T u + J_b^T f (see the module doc)."""
+        tau = self.tau
+        tau[6:] = u
+        f = self.external_force
+        if f.any():
+            # R^T f with R the base's rotation (unit quaternion x, y, z, w at q[3:7]).
+            x, y, z, w = q[3:7]
+            r = np.array(
+                [
+                    [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+                ]
+            )
+            tau[:3] = r.T @ f
+        else:
+            tau[:3] = 0.0
+        return tau
+
     def acceleration(
         self, q, v, u, contacts: ContactSet, data: DynamicsData | None = None
     ) -> np.ndarray:
         """Joint acceleration ``a`` (nv,) for torques ``u`` (nu,) on the actuated joints,
         computed in ``data`` (a knot's buffers; None: the dynamics' own)."""
-        tau = self.tau
-        tau[6:] = u
+        tau = self._generalized(q, u)
         ws = self._prepare(contacts, data)
         if ws.nc == 0:
             return pin.aba(self.model, ws.data, q, v, tau)
@@ -202,8 +227,7 @@ class MultibodyDynamics:
         """``(a, da/dq, da/dv, da/dτ, λ, dλ/dq, dλ/dv, dλ/dτ)``: arrays owned by Pinocchio's
         data in ``data`` (copy before the next call with the same buffers). λ: sole
         wrenches (6 nc,) in the sole frames."""
-        tau = self.tau
-        tau[6:] = u
+        tau = self._generalized(q, u)
         ws = self._prepare(contacts, data)
         m, d = self.model, ws.data
         if ws.nc == 0:
