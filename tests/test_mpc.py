@@ -545,3 +545,45 @@ def test_mpc_options_and_the_crouched_robot_file_reach_the_controller():
     assert weights.torsion_friction == 0.5
     assert weights.friction == 0.15
     assert weights.com == wbc.default_weights(crouched).com
+
+
+def _mass_matrix(robot) -> np.ndarray:
+    import pinocchio as pin
+
+    m = pin.crba(robot.model, robot.model.createData(), robot.q_standing)
+    return np.triu(m) + np.triu(m, 1).T
+
+
+def _locked_step_radius(mpc, implicit=True) -> float:
+    """Spectral radius of the locked joints' PD under semi-implicit 1 ms Euler steps, the
+    rest of the robot held: tau = F (-Kp x - Kd v), v' = v + dt M^-1 tau, x' = x + dt v'
+    (F: the MPC's implicit-damping matrix, or I)."""
+    minv = np.linalg.inv(_mass_matrix(mpc.full_robot))[np.ix_(mpc._lv, mpc._lv)]
+    dt, eye = 1e-3, np.eye(len(mpc._lv))
+    f = mpc._pd_filter if implicit and mpc._pd_filter is not None else eye
+    b = dt * minv @ f
+    ax, av = -b @ np.diag(mpc._kp), eye - b @ np.diag(mpc._kd)
+    step = np.block([[eye + dt * ax, dt * av], [ax, av]])
+    return float(np.abs(np.linalg.eigvals(step)).max())
+
+
+@pytest.mark.parametrize(("name", "gains", "implicit"), [
+    ("g1_crouched", (500.0, 10.0), True),  # the 1.0 m/s walk's arms
+    ("talos", (500.0, 10.0), True),
+    ("g1", (40.0, 1.0), False),  # the defaults stay as measured
+    ("talos", (40.0, 1.0), False),
+])
+def test_the_locked_arms_pd_is_stable_at_the_simulator_rate(name, gains, implicit):
+    # The explicit PD of G1's arms at kd = 10 has a step radius of 2.3 (Talos 1.2): they
+    # buzzed at 500 Hz against their torque limits. Computed against the velocity it
+    # causes it contracts, with the same gains; the defaults stay explicit.
+    path = robots.EXAMPLES_DIR / "g1_crouched.toml" if name == "g1_crouched" else name
+    robot = robots.load(path)
+    plan = planner.plan(robot, planner.Gait(velocity=0.5), WEIGHTS)
+    kp, kd = gains
+    mpc = wbc.MPC(robot, plan, wbc.MPCSettings(locked_kp=kp, locked_kd=kd))
+    assert (mpc._pd_filter is not None) == implicit
+    assert _locked_step_radius(mpc) < 1.0
+    if implicit:
+        assert _locked_step_radius(mpc, implicit=False) > 1.1
+        assert mpc._kd.max() == kd  # the gains themselves are kept

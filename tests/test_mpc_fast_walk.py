@@ -1,6 +1,6 @@
 """The paper's speed: G1 walks the scenario-1 profile at v_des = 1.0 m/s with the
 unweighted plan (alpha = 1, beta = gamma = 0) in PyBullet and MuJoCo, Talos in PyBullet
-(issue 14's acceptance 1), G1 in PyBullet under sensor noise, and on the paper's
+(issue 14's acceptance 1), G1 under sensor noise in both simulators, and on the paper's
 slippery floor.
 
 What it takes, each measured to be needed (docs/DESIGN.md, "Issue 14, fifth session"):
@@ -8,7 +8,8 @@ the crouched G1 (knees at 1.2 rad: 0.4 m steps within the legs' reach), a 0.8 s
 horizon with five multiple-shooting iterations, the contact wrench cone with its
 yaw-torque rows as augmented Lagrangians, the joint limits, arm joints held as stiffly
 as the rigid arms the prediction assumes (the default PD left G1's shoulders at about
-6 N m/rad), the 0.35 + 0.05 s cadence with a 3 cm swing apex and a 1 s ramp, knot
+6 N m/rad; at 500, 10 the PD is computed implicitly, or it diverges at the 1 ms steps:
+"Issue 14, eleventh session"), the 0.35 + 0.05 s cadence with a 3 cm swing apex and a 1 s ramp, knot
 times that mean the same instant in every re-solve ("Issue 14, seventh session"), and a
 price on the roll component of the centroidal angular momentum, without which the
 prediction rolls the torso at every step and puts the CoP on the sole's outer edge
@@ -55,13 +56,15 @@ TALOS_WALK = wbc.MPCSettings(
 
 
 #: (robot, simulator, gait options, MPC): G1 crouched on the 0.35 + 0.05 s cadence with a
-#: 3 cm apex; Talos on the default cadence with a 9 cm apex (the README's command). MuJoCo
-#: walks G1 again: with the roll weight of the angular momentum and the flatter soles it
-#: walked without noise and in 4 of 4 noise draws (before: 1 of 4, falls at 3.76-3.91 s;
-#: docs/DESIGN.md, "Issue 14, eighth session"). Talos's walk is the one closest to its
-#: edge: after the two G1 walks in the same process it fell at 5.03 s; in a fresh process
-#: it walks (0.997 m/s), and its margin is measured with noise (docs/DESIGN.md, "Issue 14,
-#: tenth session").
+#: 3 cm apex; Talos on the default cadence with a 9 cm apex (the README's command). Talos's
+#: walk is the one closest to its edge: after the two G1 walks in the same process it fell
+#: at 5.03 s; in a fresh process it walks (0.997 m/s), and its margin is measured with
+#: noise (docs/DESIGN.md, "Issue 14, tenth session"). G1's walk in MuJoCo fell at 7.17 s
+#: in CI's fresh clone and in every local process with the BLAS threads unset: not a
+#: fall but MuJoCo's instability flag, raised by the arms, whose explicit PD at
+#: 500, 10 diverged at the 1 ms steps and buzzed against the torque limits; with the
+#: PD computed implicitly where it must be (`wbc._mpc.locked_damping_filter`) it walks in
+#: both (docs/DESIGN.md, "Issue 14, eleventh session").
 GAIT = dict(step_duration=0.35, double_support=0.05, dt=0.05, lift_height=0.03)
 CASES = {
     "g1-pybullet": (CROUCHED_G1, "pybullet", GAIT, FAST_WALK),
@@ -72,10 +75,8 @@ CASES = {
 
 #: One walk of a case, in a fresh Python process: the 1.0 m/s walks sit on a knife edge
 #: where the process's memory layout (what ran before in it) can decide (docs/DESIGN.md,
-#: "Reproducibility"): in CI's order MuJoCo's walk fell at 7.17 s after PyBullet's and
-#: the earlier tests of the process, and walked in every fresh process and after the
-#: same tests locally. Their margin is measured with noise instead (the next test and
-#: `robustwalk evaluate --scenario s1-noise`: 8 of 8 in PyBullet, 7 of 8 in MuJoCo).
+#: "Reproducibility"). Their margin is measured with noise too (the next test and
+#: `robustwalk evaluate --scenario s1-noise`: G1 8 of 8 in PyBullet and in MuJoCo).
 _ONE_WALK = """
 import json, sys
 sys.path.insert(0, {tests!r})
@@ -115,19 +116,27 @@ def test_the_papers_speed_walks_with_the_unweighted_plan(case):
 
 
 @pytest.mark.slow
-def test_the_walk_stays_up_under_sensor_noise_far_below_a_real_sensors():
+@pytest.mark.parametrize("backend", ["pybullet", "mujoco"])
+def test_the_walk_stays_up_under_sensor_noise_far_below_a_real_sensors(backend):
     """The margin of S1(a): the ``s1-noise`` preset (noise of 1e-5 m, rad and 1e-4 m/s,
     rad/s on the state the MPC reads, a different closed loop per episode), four of its
-    episodes. Measured with the experiment script's seeds: 8 of 8 noisy walks stayed up
-    with the roll weight of the angular momentum; 13 of 14 without it (seed 3 fell at
-    4.89 s); before the knot-time fix 4 of 8."""
+    episodes, in each simulator (two workers). Measured on these settings: 8 of 8 noisy
+    walks stayed up in PyBullet and 8 of 8 in MuJoCo (7 of 8 while the arms' PD buzzed,
+    the eighth falling at 5.55 s); before the roll weight of the angular momentum 13 of
+    14 in PyBullet and 1 of 4 in MuJoCo; before the knot-time fix 4 of 8 in PyBullet."""
+    import dataclasses
+
     import tune
 
     scenario = tune.PRESETS["s1-noise"]
     assert scenario.gait.velocity == 1.0 and scenario.random.sensor_noise.q == 1e-5
-    result = tune.evaluate_weights(scenario, {"beta": 0.0, "gamma": 0.0}, episodes=4)
+    scenario = dataclasses.replace(scenario, backend=tune.Simulator(backend))
+    result = tune.evaluate_weights(scenario, {"beta": 0.0, "gamma": 0.0}, episodes=4, workers=2)
     falls = [row["fall_time"] for row in result.rows if row["fell"]]
-    print(f"noisy 1.0 m/s walks: {len(result.rows) - len(falls)} of 4 stayed up, falls {falls}")
+    print(f"noisy 1.0 m/s walks in {backend}: {len(result.rows) - len(falls)} of 4 stayed up, "
+          f"falls {falls}")
+    assert len(result.rows) == 4
+    assert all(row["status"] == tune.EvalStatus.OK.value for row in result.rows), result.rows
     assert len(falls) <= 1, result.rows
 
 

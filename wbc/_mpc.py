@@ -107,7 +107,8 @@ class MPCSettings:
             name contains one of `ARM_JOINT_WORDS` (the arms: their light links make the
             prediction's 20 ms steps unstable and they barely matter for the LIPM).
         locked_kp, locked_kd: PD gains of the locked joints, capped per joint so that
-            explicit 1 ms steps stay stable (``kd <= 0.5 m_jj / dt``, ``kp <= kd² / m_jj``).
+            explicit 1 ms steps stay stable (``kd <= 0.5 m_jj / dt``, ``kp <= kd² / m_jj``),
+            computed implicitly where the coupled arm needs it (`locked_damping_filter`).
             The defaults leave G1's shoulders and elbows at 6-29 N m/rad, far softer than
             the rigid arms the prediction assumes: at 1.0 m/s the arms swung and every
             walk fell; ``500, 10`` holds them (the 1.0 m/s walks). The defaults are kept
@@ -353,6 +354,40 @@ def _usable(result: Result) -> bool:
     )
 
 
+#: The largest eigenvalue of dt M⁻¹ K_d up to which the locked joints' damping stays
+#: explicit (see `locked_damping_filter`; explicit damping diverges at 2).
+LOCKED_DAMPING_STEP = 1.5
+
+
+def locked_damping_filter(
+    mass_matrix: np.ndarray, dofs: np.ndarray, kd: np.ndarray, dt: float = 1e-3
+) -> np.ndarray | None:
+    """The implicit form of the locked joints' PD where the explicit one would diverge.
+
+    A joint's own inertia (the per-joint cap on ``m_jj``) is not the inertia its torque
+    accelerates: the arm's joints are coupled, and a torque on the elbow also turns the
+    wrist. At 1 ms steps the explicit damping of the locked joints, v' = (I − dt M⁻¹ K_d) v
+    on the locked block of M⁻¹ (the rest of the robot held), diverges once an eigenvalue
+    of dt M⁻¹ K_d passes 2. G1's arms at ``kd = 10`` had 3.0 there (Talos's 2.1): they
+    buzzed at the sampling rate against their torque limits (the acceleration changed
+    sign at every step, the shoulder-yaw, elbow and wrist torques saturated half the
+    time, the wrists moved at 5-6 rad/s RMS), and in MuJoCo that once blew up the
+    simulation (docs/DESIGN.md, "Issue 14, eleventh session").
+
+    Past `LOCKED_DAMPING_STEP` the PD torque is computed against the velocity it causes,
+    τ = −K_p e − K_d (v + dt M⁻¹ τ), i.e. τ = (I + dt K_d M⁻¹)⁻¹ (−K_p e − K_d v): the
+    damped step becomes v' = (I + dt M⁻¹ K_d)⁻¹ v, stable for any gain, with the same
+    K_d at the arm's own slow motions. Returns that matrix (I + dt K_d M⁻¹)⁻¹, or None
+    where the explicit PD is stable (the default gains: G1 1.0, Talos 0.6; unchanged).
+    """
+    full = np.triu(mass_matrix) + np.triu(mass_matrix, 1).T  # CRBA fills the upper half
+    step = dt * np.linalg.inv(full)[np.ix_(dofs, dofs)]
+    largest = float(np.max(np.abs(np.linalg.eigvals(step * kd[None, :]))))
+    if largest <= LOCKED_DAMPING_STEP:
+        return None
+    return np.linalg.inv(np.eye(len(dofs)) + kd[:, None] * step)
+
+
 class MPC:
     """Whole-body iLQG MPC tracking a plan: a controller ``(t, q, v) -> tau``.
 
@@ -462,6 +497,7 @@ class MPC:
         kd = np.minimum(s.locked_kd, 0.5 * m_jj / 1e-3)
         self._kp = np.minimum(s.locked_kp, kd**2 / (4 * m_jj) * 4)
         self._kd = kd
+        self._pd_filter = locked_damping_filter(M, self._lv, kd)
         self._fdata = fdata
         self._locked_upper = np.array(full.effort_limit, dtype=float)[self._locked]
         self._locked_lower = -self._locked_upper
@@ -470,7 +506,10 @@ class MPC:
 
     def _locked_torques(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         g = pin.computeGeneralizedGravity(self.full_robot.model, self._fdata, q)
-        tau = g[self._lv] + self._kp * (self._q_lock - q[self._lq]) - self._kd * v[self._lv]
+        pd = self._kp * (self._q_lock - q[self._lq]) - self._kd * v[self._lv]
+        if self._pd_filter is not None:
+            pd = self._pd_filter @ pd
+        tau = g[self._lv] + pd
         np.maximum(tau, self._locked_lower, out=tau)
         return np.minimum(tau, self._locked_upper, out=tau)
 
