@@ -42,16 +42,17 @@ FAST_WALK = wbc.MPCSettings(
 )
 
 
-#: Talos's (tune.PAPER_SPEED_MPC): the same without the roll weight of the angular
-#: momentum (it fell at 5.14 s with it) and with the default foot weights.
+#: Talos's (tune.TALOS_PAPER_SPEED_MPC): the same without the roll weight of the angular
+#: momentum (it fell at 5.14 s with it), with the default foot weights and its heavier
+#: arms held stiffer (at 500, 10 its shoulders got 80-228 N m/rad).
 TALOS_WALK = wbc.MPCSettings(
     horizon=0.8,
     iterations=5,
     multiple_shooting=True,
     contact_constraints="augmented_lagrangian",
     weight_overrides={"joint_limits": 1e4, "torsion_friction": 0.5},
-    locked_kp=500.0,
-    locked_kd=10.0,
+    locked_kp=2000.0,
+    locked_kd=30.0,
 )
 
 

@@ -28,6 +28,7 @@ __all__ = [
     "G1_PAPER_SPEED_MPC",
     "PAPER_SPEED_MPC",
     "PRESETS",
+    "TALOS_PAPER_SPEED_MPC",
     "SpeedSetup",
     "load_scenario",
     "paper_speed",
@@ -103,6 +104,15 @@ G1_PAPER_SPEED_MPC: dict[str, Any] = {
 }
 
 
+#: Talos's: its arms held stiffer. With 500, 10 the per-joint cap kp <= kd² / m_jj left
+#: its heavy shoulders at 80 and 228 N m/rad (G1's keep 500), and once the arms' PD no
+#: longer buzzed (`wbc._mpc.locked_damping_filter`) `s1-noise` walked 3 of 8 (falls at
+#: 4.10-6.40 s); 2000, 30 (shoulders at 720-2000) walked 5 of 8, its falls after the
+#: stop (7.83-9.73 s), with a third lower cost (J 0.016-0.018 against 0.026-0.030);
+#: 5000, 60 walked 4 of 8 (docs/DESIGN.md, "Issue 14, eleventh session").
+TALOS_PAPER_SPEED_MPC: dict[str, Any] = {**PAPER_SPEED_MPC, "locked_kp": 2000.0, "locked_kd": 30.0}
+
+
 def _paper_speed() -> dict[str, SpeedSetup]:
     import robots
 
@@ -116,7 +126,8 @@ def _paper_speed() -> dict[str, SpeedSetup]:
         # Talos walks 1.0 m/s on the default cadence with a 9 cm apex, on a knife edge
         # (8 or 10 cm fall; docs/DESIGN.md).
         "talos": SpeedSetup(
-            robot="talos", cadence={"lift_height": 0.09}, controller_settings=PAPER_SPEED_MPC
+            robot="talos", cadence={"lift_height": 0.09},
+            controller_settings=TALOS_PAPER_SPEED_MPC,
         ),
     }
 
