@@ -379,9 +379,9 @@ def locked_damping_filter(
     damped step becomes v' = (I + dt M⁻¹ K_d)⁻¹ v, stable for any gain, with the same
     K_d at the arm's own slow motions. Returns that matrix (I + dt K_d M⁻¹)⁻¹, or None
     where the explicit PD is stable (the default gains: G1 1.0, Talos 0.6; unchanged).
+    ``mass_matrix``: the whole symmetric M (nv, nv) at the standing pose.
     """
-    full = np.triu(mass_matrix) + np.triu(mass_matrix, 1).T  # CRBA fills the upper half
-    step = dt * np.linalg.inv(full)[np.ix_(dofs, dofs)]
+    step = dt * np.linalg.inv(mass_matrix)[np.ix_(dofs, dofs)]
     largest = float(np.max(np.abs(np.linalg.eigvals(step * kd[None, :]))))
     if largest <= LOCKED_DAMPING_STEP:
         return None
@@ -491,6 +491,7 @@ class MPC:
         self._q_lock = np.array(full.q_standing[self._lq])
         fdata = full.model.createData()
         M = pin.crba(full.model, fdata, np.asarray(full.q_standing))
+        M = np.triu(M) + np.triu(M, 1).T  # CRBA fills the upper half
         m_jj = np.diag(M)[self._lv]
         # Critically damped where possible, and never so stiff that explicit 1 ms steps
         # of these light links oscillate (Kd dt / m < 0.5).

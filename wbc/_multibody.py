@@ -197,15 +197,7 @@ class MultibodyDynamics:
         f = self.external_force
         if f.any():
             # R^T f with R the base's rotation (unit quaternion x, y, z, w at q[3:7]).
-            x, y, z, w = q[3:7]
-            r = np.array(
-                [
-                    [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-                ]
-            )
-            tau[:3] = r.T @ f
+            tau[:3] = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix().T @ f
         else:
             tau[:3] = 0.0
         return tau
