@@ -248,17 +248,80 @@ def test_a_stranded_multiple_shooting_resolve_is_counted(g1, monkeypatch):
     assert mpc.stats.stranded == 1
 
 
-def test_multiple_shooting_mpc_stands_and_steps(g1):
+@pytest.mark.parametrize("hold_tail", [False, True])
+def test_multiple_shooting_mpc_stands_and_steps(g1, hold_tail):
     # The FDDP warm start in the loop: standing, then one step, in PyBullet; no failed
     # re-solve (a multiple-shooting re-solve cannot diverge on its warm start).
     plan = planner.plan(g1, _standing_gait(0.5), WEIGHTS)
-    settings = wbc.MPCSettings(multiple_shooting=True, iterations=2)
+    settings = wbc.MPCSettings(multiple_shooting=True, iterations=2, hold_tail=hold_tail)
     mpc = wbc.MPC(g1, plan, settings)
     with sim.make_backend("pybullet", g1) as b:
         ep = sim.run_episode(b, mpc, duration=1.9)
     assert not ep.fell, ep.summary()
     assert mpc.stats.failures == 0 and mpc.stats.longest_failure_run == 0
     assert mpc.result.gap < 1e-2
+
+
+def test_the_held_tail_holds_each_appended_knot_and_rolls_its_node_out(g1):
+    # ``hold_tail``: a knot the shift appends starts from the torques that hold its node
+    # still on its contacts, and the node after it is that knot's rollout, so the warm
+    # start has no gap there (repeated, G1's 1.0 m/s walk had a median largest gap of
+    # 6.3 at the last knot); the knots before it are the shifted solution's.
+    plan = planner.plan(g1, _standing_gait(0.5), WEIGHTS)
+    mpc = wbc.MPC(g1, plan, wbc.MPCSettings(multiple_shooting=True, iterations=2,
+                                              hold_tail=True))
+    mpc.set_dt(1e-3)
+    mpc.reset(0.0, g1.q_standing.copy(), np.zeros(g1.nv))
+    n = mpc.settings.knots
+    warm = wbc.shift(mpc.result, 2)
+    mpc._hold_tail(warm, 2)
+    np.testing.assert_array_equal(warm.xs[: n - 1], mpc.result.xs[2:])
+    for k in (n - 2, n - 1):
+        stage = mpc._stages[k]
+        np.testing.assert_allclose(
+            warm.us[k], mpc.dynamics.quasi_static(warm.xs[k], stage.contacts), atol=1e-9
+        )
+        assert not warm.K[k].any()
+        data = stage.create_data()
+        stage.calc(data, warm.xs[k], np.clip(warm.us[k], stage.u_lower, stage.u_upper))
+        np.testing.assert_array_equal(data.xnext, warm.xs[k + 1])
+    # Held torques keep the standing robot still: the rolled-out velocities stay small.
+    assert np.abs(warm.xs[n, g1.nq:]).max() < 0.5
+
+
+def test_the_multiplier_step_reads_the_solvers_own_evaluation(g1):
+    # After a re-solve the solver's stage data hold its evaluation of the solution
+    # (`Result.evaluated`): the augmented Lagrangian's multiplier step reads the
+    # residuals there instead of evaluating every knot again (a tenth of G1's 1.0 m/s
+    # wall time). The same multipliers and torques as evaluating again, to the bit.
+    plan = planner.plan(g1, _standing_gait(0.5), WEIGHTS)
+    settings = wbc.MPCSettings(multiple_shooting=True, iterations=2, hold_tail=True,
+                               contact_constraints="augmented_lagrangian")
+    reading, evaluating = wbc.MPC(g1, plan, settings), wbc.MPC(g1, plan, settings)
+    solve = evaluating._solve
+
+    def solve_and_forget(*args):
+        result = solve(*args)
+        evaluating._last_solved = None  # the step then evaluates the knots again
+        return result
+
+    evaluating._solve = solve_and_forget
+    rng = np.random.default_rng(0)
+    fresh = 0
+    for mpc in (reading, evaluating):
+        mpc.set_dt(1e-3)
+    for tick in range(0, 120):
+        q = g1.q_standing.copy()
+        q[7:] += 0.01 * rng.standard_normal(g1.nq - 7)
+        v = 0.05 * rng.standard_normal(g1.nv)
+        taus = [mpc(tick * 1e-3, q, v) for mpc in (reading, evaluating)]
+        np.testing.assert_array_equal(taus[0], taus[1])
+        fresh += reading.result.evaluated and reading.result is reading._last_solved
+    for ka, kb in zip(reading._knots, evaluating._knots, strict=True):
+        for (a, _, _), (b, _, _) in zip(ka.multipliers, kb.multipliers, strict=True):
+            np.testing.assert_array_equal(a.shift, b.shift)
+    assert fresh >= 5
+    assert any(a.shift.any() for k in reading._knots for a, _, _ in k.multipliers)
 
 
 def _predicted_violation(mpc, knots=(0, 1)):
@@ -373,6 +436,7 @@ def test_two_feedback_taps_cancel_a_period_two_oscillation_of_the_measured_state
         ({"multiplier_cap": 0.0}, "multiplier_cap"),
         ({"contact_anchor": "ground"}, "contact_anchor"),
         ({"posture_weights": (1.0, -1.0)}, "posture_weights"),
+        ({"hold_tail": True}, "hold_tail"),
     ],
 )
 def test_settings_validation_names_the_field(kwargs, field):
@@ -478,11 +542,30 @@ def test_bench_mpc_json_splits_the_time_and_has_a_reference(capsys):
     )
 
 
-@pytest.mark.parametrize("args", [["--repeat", "0"], ["--iterations", "0"], ["--duration", "0"]])
-def test_bench_mpc_bad_input_exits_2(capsys, args):
+@pytest.mark.parametrize(("args", "named"), [
+    (["--repeat", "0"], "--repeat"), (["--iterations", "0"], "--iterations"),
+    (["--duration", "0"], "--duration"), (["--hold-tail"], "--hold-tail"),
+    (["--scenario", "s1-nominal", "--beta", "3"], "--beta"),
+    (["--scenario", "s1-nominal", "--hold-tail"], "--hold-tail"),
+    (["--scenario", "s9-nowhere"], "s9-nowhere"),
+])
+def test_bench_mpc_bad_input_exits_2(capsys, args, named):
     assert tune.cli.main(["bench", "mpc", *args]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and args[0] in err
+    assert len(err.splitlines()) == 1 and named in err
+
+
+def test_bench_mpc_walks_a_scenario_on_its_own_setup(capsys):
+    # ``--scenario s1-nominal``: the presets' 1.0 m/s walk (G1 crouched, the unweighted
+    # plan, the paper-speed MPC), timed like any walk; its first second here.
+    code = tune.cli.main(["bench", "mpc", "--json", "--scenario", "s1-nominal",
+                          "--duration", "1.0"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["scenario"], out["robot"], out["velocity"]) == ("s1-nominal", "g1-crouched", 1.0)
+    assert out["fell"] is False and out["simulated_s"] == pytest.approx(1.0)
+    assert (out["mpc"]["iterations"], out["mpc"]["horizon"], out["mpc"]["hold_tail"],
+            out["knots"]) == (2, 0.6, True, 30)
 
 
 def test_posture_weights_are_a_setting_checked_against_the_model(g1):

@@ -4,8 +4,9 @@ unweighted plan (alpha = 1, beta = gamma = 0) in PyBullet and MuJoCo, Talos in P
 slippery floor.
 
 What it takes, each measured to be needed (docs/DESIGN.md, "Issue 14, fifth session"):
-the crouched G1 (knees at 1.2 rad: 0.4 m steps within the legs' reach), a 0.8 s
-horizon with five multiple-shooting iterations, the contact wrench cone with its
+the crouched G1 (knees at 1.2 rad: 0.4 m steps within the legs' reach), two
+multiple-shooting iterations on a 0.6 s horizon whose appended knots are held (five on
+0.8 s before the held tail: "Issue 14, twelfth session"), the contact wrench cone with its
 yaw-torque rows as augmented Lagrangians, the joint limits, arm joints held as stiffly
 as the rigid arms the prediction assumes (the default PD left G1's shoulders at about
 6 N m/rad; at 500, 10 the PD is computed implicitly, or it diverges at the 1 ms steps:
@@ -26,9 +27,10 @@ CROUCHED_G1 = Path(__file__).resolve().parents[1] / "robots" / "examples" / "g1_
 
 #: The controller of the 1.0 m/s walk (also the README's command).
 FAST_WALK = wbc.MPCSettings(
-    horizon=0.8,
-    iterations=5,
+    horizon=0.6,
+    iterations=2,
     multiple_shooting=True,
+    hold_tail=True,
     contact_constraints="augmented_lagrangian",
     weight_overrides={
         "joint_limits": 1e4,
@@ -42,13 +44,15 @@ FAST_WALK = wbc.MPCSettings(
 )
 
 
-#: Talos's (tune.TALOS_PAPER_SPEED_MPC): the same without the roll weight of the angular
-#: momentum (it fell at 5.14 s with it), with the default foot weights and its heavier
-#: arms held stiffer (at 500, 10 its shoulders got 80-228 N m/rad).
+#: Talos's (tune.TALOS_PAPER_SPEED_MPC): five iterations on 0.8 s (two or three fell it),
+#: without the roll weight of the angular momentum (it fell at 5.14 s with it), with the
+#: default foot weights and its heavier arms held stiffer (at 500, 10 its shoulders got
+#: 80-228 N m/rad).
 TALOS_WALK = wbc.MPCSettings(
     horizon=0.8,
     iterations=5,
     multiple_shooting=True,
+    hold_tail=True,
     contact_constraints="augmented_lagrangian",
     weight_overrides={"joint_limits": 1e4, "torsion_friction": 0.5},
     locked_kp=2000.0,
@@ -122,9 +126,11 @@ def test_the_walk_stays_up_under_sensor_noise_far_below_a_real_sensors(backend):
     """The margin of S1(a): the ``s1-noise`` preset (noise of 1e-5 m, rad and 1e-4 m/s,
     rad/s on the state the MPC reads, a different closed loop per episode), four of its
     episodes, in each simulator (two workers). Measured on these settings: 8 of 8 noisy
-    walks stayed up in PyBullet and 8 of 8 in MuJoCo (7 of 8 while the arms' PD buzzed,
-    the eighth falling at 5.55 s); before the roll weight of the angular momentum 13 of
-    14 in PyBullet and 1 of 4 in MuJoCo; before the knot-time fix 4 of 8 in PyBullet."""
+    walks stayed up in PyBullet and 8 of 8 in MuJoCo (so did the five-iteration MPC
+    before them; two iterations on 0.6 s without the held tail: 2 of 8 in PyBullet);
+    7 of 8 in MuJoCo while the arms' PD buzzed; before the roll weight of the angular
+    momentum 13 of 14 in PyBullet and 1 of 4 in MuJoCo; before the knot-time fix 4 of 8
+    in PyBullet."""
     import dataclasses
 
     import tune
@@ -146,8 +152,9 @@ def test_on_the_papers_slippery_floor_gamma_30_walks_where_gamma_0_falls():
     """S1(c) at the paper's speed, through the ``s1-slip`` preset: μ = 0.15 with the
     planner at μ_max = 0.4, the MPC's friction pyramid and yaw-torque rows at the floor's
     μ. β = 70, γ = 0 plans a walk that needs more friction than the floor has and falls
-    within a second of the ramp (measured 2.81 s); γ = 30 asks less and walks the 10 s,
-    as in the paper (measured: without noise and in 3 of 3 noise draws, at 0.651 m/s).
+    as the walk begins (measured 3.00 s; 2.81 s with the five-iteration MPC); γ = 30 asks
+    less and walks the 10 s, as in the paper (measured: J 0.858; with the five-iteration
+    MPC without noise and in 3 of 3 noise draws, at 0.651 m/s).
     Before the roll weight of the angular momentum (docs/DESIGN.md, "Issue 14, eighth
     session") γ = 30 fell in every draw, at 4.52-7.35 s."""
     import tune

@@ -83,7 +83,10 @@ def test_every_preset_makes_a_planner_gait_and_weights(name):
     if speed == 1.0:
         setup = tune.paper_speed("g1")
         assert s.robot == setup.robot and gait.step_duration == 0.35
-        assert s.controller_settings.horizon == 0.8 and s.controller_settings.locked_kp == 500
+        cs = s.controller_settings
+        assert (cs.horizon, cs.hold_tail, cs.locked_kp) == (0.6, True, 500)
+        # (A preset tuning the iterations leaves them to each point.)
+        assert cs.iterations == (1 if "mpc.iterations" in s.weights.tuned else 2)
     w = s.weights.to_planner(s.weights.start_point())
     assert w.alpha[0] >= 1.0
 

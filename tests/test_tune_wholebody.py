@@ -197,7 +197,7 @@ def test_the_joint_preset_tunes_planner_and_whole_body_weights():
         "wbc.com": 1000.0,
         "wbc.wrench": 1.0,
         "wbc.torque": 0.01,
-        "mpc.iterations": 5,
+        "mpc.iterations": 2,
     }
     assert s.controller_settings == dataclasses.replace(plain.controller_settings, iterations=1)
 

@@ -74,12 +74,14 @@ class SpeedSetup:
 
 
 #: The MPC of the 1.0 m/s walks: a 0.8 s horizon, five multiple-shooting iterations per
-#: re-solve, the sole's contact wrench cone (with its yaw-torque rows) and the joint
-#: limits as augmented Lagrangians, the arms held as stiffly as the prediction assumes.
+#: re-solve, the knots each shift appends held (``hold_tail``), the sole's contact wrench
+#: cone (with its yaw-torque rows) and the joint limits as augmented Lagrangians, the
+#: arms held as stiffly as the prediction assumes.
 PAPER_SPEED_MPC: dict[str, Any] = {
     "horizon": 0.8,
     "iterations": 5,
     "multiple_shooting": True,
+    "hold_tail": True,
     "contact_constraints": "augmented_lagrangian",
     "locked_kp": 500.0,
     "locked_kd": 10.0,
@@ -97,8 +99,14 @@ PAPER_SPEED_MPC: dict[str, Any] = {
 #: stance foot bounced off and the walk fell at 5.69 s. The whole foot velocity at 100
 #: walked that too, but fell MuJoCo's β = 0 walk at 7.99 s (docs/DESIGN.md, "Issue 14,
 #: ninth session").
+#: Since the shift holds the knots it appends (``hold_tail``; docs/DESIGN.md, "Issue 14,
+#: twelfth session") two iterations on a 0.6 s horizon walk G1 as five on 0.8 s did
+#: (`s1-noise` 8 of 8 in PyBullet and in MuJoCo, β = 70 undisturbed, S1(c) as before);
+#: on 0.5 s the β = 70, γ = 0 walk fell at 3.64 s.
 G1_PAPER_SPEED_MPC: dict[str, Any] = {
     **PAPER_SPEED_MPC,
+    "horizon": 0.6,
+    "iterations": 2,
     "weights": {**PAPER_SPEED_MPC["weights"], "angular_momentum_x": 10.0, "foot_vertical": 100.0,
                 "foot_vertical_velocity": 90.0},
 }
@@ -109,7 +117,9 @@ G1_PAPER_SPEED_MPC: dict[str, Any] = {
 #: longer buzzed (`wbc._mpc.locked_damping_filter`) `s1-noise` walked 3 of 8 (falls at
 #: 4.10-6.40 s); 2000, 30 (shoulders at 720-2000) walked 5 of 8, its falls after the
 #: stop (7.83-9.73 s), with a third lower cost (J 0.016-0.018 against 0.026-0.030);
-#: 5000, 60 walked 4 of 8 (docs/DESIGN.md, "Issue 14, eleventh session").
+#: 5000, 60 walked 4 of 8 (docs/DESIGN.md, "Issue 14, eleventh session"). With the held
+#: tail 7 of 8 (the fall at 8.55 s, after the stop); two or three iterations fell it
+#: undisturbed (3.73 s, 6.09 s), so Talos keeps five on 0.8 s ("twelfth session").
 TALOS_PAPER_SPEED_MPC: dict[str, Any] = {**PAPER_SPEED_MPC, "locked_kp": 2000.0, "locked_kd": 30.0}
 
 
@@ -241,16 +251,16 @@ def _scenario(name: str, description: str, weights: WeightSpace, **kwargs) -> Sc
 def _joint() -> WeightSpace:
     """β, γ with the MPC's CoM, contact-wrench and torque weights (log scale, a decade
     each way of G1's `wbc.MPC_WEIGHTS`) and its iterations per re-solve (around the
-    paper-speed MPC's five), from the paper's start and the MPC's defaults."""
+    G1 paper-speed MPC's two), from the paper's start and the MPC's defaults."""
     return WeightSpace(
         tuned=("beta", "gamma", "wbc.com", "wbc.wrench", "wbc.torque", "mpc.iterations"),
         bounds={
             "wbc.com": (1e2, 1e4),
             "wbc.wrench": (0.1, 10.0),
             "wbc.torque": (1e-3, 1e-1),
-            "mpc.iterations": (3, 6),
+            "mpc.iterations": (1, 4),
         },
-        start={"beta": 1000.0, "gamma": 1000.0, "mpc.iterations": 5},
+        start={"beta": 1000.0, "gamma": 1000.0, "mpc.iterations": 2},
         fixed={"alpha": 1.0},
         log=("wbc.com", "wbc.wrench", "wbc.torque"),
     )
@@ -325,7 +335,7 @@ def _build() -> dict[str, Scenario]:
         _scenario(
             "s2-nominal-wbc",
             "the paper's future work: tune beta, gamma (alpha = 1) jointly with the MPC's "
-            "CoM, wrench and torque weights (log scale) and its iterations (3-6), from "
+            "CoM, wrench and torque weights (log scale) and its iterations (1-4), from "
             "1000, 1000 and the MPC's defaults; no disturbance",
             _joint(),
             controller_settings=_settings(_paper_speed()["g1"], without=("iterations",)),

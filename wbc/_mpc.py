@@ -85,6 +85,14 @@ class MPCSettings:
             (measured: five walks the single-shooting default holds fall), with three it
             walks G1's β = γ = 0 plan at 0.5 m/s that single shooting falls with 1–8
             iterations (docs/DESIGN.md).
+        hold_tail: the knots the shift appends at the horizon's end start from the
+            torques that hold their node still on its contacts (quasi-static), and their
+            next node is rolled out with them, instead of repeating the last control and
+            node. Repeated, the gap each shift left at the last knot (largest component
+            6.3 in the median, a velocity; G1 at 1.0 m/s) made most full steps of the
+            multiple-shooting line search diverge at the horizon's end: 2.8 trials per
+            iteration, 37 % of the full steps accepted; held, 1.2 trials and 88 %
+            (docs/DESIGN.md, "Issue 14, twelfth session").
         initial_iterations: iterations of the first solve, at `reset`.
         max_solve_time: wall-time budget of one re-solve. [s]
         regularization: floor of the iLQG's regularization: one warm iteration per
@@ -148,6 +156,7 @@ class MPCSettings:
     replan_period: float = 0.02  # [s]
     iterations: int = 1
     multiple_shooting: bool = False
+    hold_tail: bool = False
     initial_iterations: int = 20
     max_solve_time: float = math.inf  # [s]
     regularization: float = 1e-4  # smallest Q_uu regularization of the iLQG
@@ -181,6 +190,8 @@ class MPCSettings:
             raise WBCError(
                 f"replan_period={self.replan_period} s must not exceed knot_dt={self.knot_dt} s"
             )
+        if self.hold_tail and not self.multiple_shooting:
+            raise WBCError("MPC hold_tail needs multiple_shooting (it shapes the shooting nodes)")
         if self.contact_constraints not in CONTACT_CONSTRAINTS:
             raise WBCError(
                 f"MPC contact_constraints must be one of {', '.join(CONTACT_CONSTRAINTS)}, "
@@ -267,6 +278,9 @@ class MPCStats:
     solve_time: float = 0.0  # [s] total wall time in `solve`
     linearization_time: float = 0.0  # [s] part of it spent in calc_diff
     policy_time: float = 0.0  # [s] feedback evaluations between solves
+    reset_time: float = 0.0  # [s] the part of solve_time spent at `MPC.reset` (first solves)
+    reset_linearization_time: float = 0.0  # [s] the part of linearization_time there
+    reset_solves: int = 0  # the part of solves there
     late_touchdowns: int = 0
     stranded: int = 0  # multiple-shooting re-solves that accepted no step (see `MPC`)
     failure_run: int = 0  # consecutive failed re-solves up to now
@@ -464,6 +478,8 @@ class MPC:
         )
         self._solver_init = SolverSettings(max_iterations=s.initial_iterations)
         self.result: Result | None = None
+        self._tail_datas = None  # stage data for `_hold_tail`'s rollouts
+        self._last_solved: Result | None = None
         self.stats = MPCStats()
         self._t_solve = -math.inf
         self._x = np.zeros(robot.nq + nv)
@@ -556,6 +572,16 @@ class MPC:
         return tau.copy()
 
     def _reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+        stats = self.stats
+        solve0, linearization0, solves0 = stats.solve_time, stats.linearization_time, stats.solves
+        try:
+            self._reset_solve(t, q, v)
+        finally:
+            stats.reset_time += stats.solve_time - solve0
+            stats.reset_linearization_time += stats.linearization_time - linearization0
+            stats.reset_solves += stats.solves - solves0
+
+    def _reset_solve(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
         x = self._x
         x[: self.robot.nq], x[self.robot.nq :] = q, v
         self._update_references(t, q)
@@ -683,6 +709,7 @@ class MPC:
             else:
                 result = solve(self.problem, warm, settings=settings)
         stats.solve_time += time.perf_counter() - t0
+        self._last_solved = result
         stats.solves += 1
         stats.iterations += result.iterations
         return result
@@ -724,6 +751,8 @@ class MPC:
             if stage.contacts.sides != prev_sides[k]:
                 warm.us[k] = self.dynamics.quasi_static(warm.xs[k], stage.contacts)
                 warm.K[k] = 0.0
+        if s.hold_tail and steps:
+            self._hold_tail(warm, steps)
         self.problem.set_x0(x)
         # Warm start with the shifted solution; if it cannot be used from the measured
         # state, retry open loop, then from torques that hold the measured pose.
@@ -754,16 +783,34 @@ class MPC:
                 return candidate
         return None
 
+    def _hold_tail(self, warm, steps: int) -> None:
+        """The knots the shift appended at the horizon's end (``hold_tail``): torques that
+        hold their node still on its contacts, and the next node rolled out with them."""
+        n = self.settings.knots
+        if self._tail_datas is None:
+            self._tail_datas = [st.create_data() for st in self._stages[:-1]]
+        for k in range(max(0, n - steps), n):
+            st, d = self._stages[k], self._tail_datas[k]
+            warm.us[k] = self.dynamics.quasi_static(warm.xs[k], st.contacts)
+            warm.K[k] = 0.0
+            st.calc(d, warm.xs[k], np.clip(warm.us[k], st.u_lower, st.u_upper))
+            if np.all(np.isfinite(d.xnext)):
+                warm.xs[k + 1] = d.xnext
+
     def _step_multipliers(self, result: Result) -> None:
         """The augmented Lagrangian's multiplier step at the accepted solution."""
         if not self._al:
             return
         cap = self.settings.multiplier_cap
+        # The solver's last evaluation, when it was of this result, holds its residuals.
+        fresh = result.evaluated and result is self._last_solved
+        datas = self.problem.datas if fresh else self._al_datas
         with np.errstate(over="ignore", invalid="ignore"):
             for k, (knot, stage, data) in enumerate(
-                zip(self._knots, self._stages[:-1], self._al_datas, strict=True)
+                zip(self._knots, self._stages[:-1], datas, strict=True)
             ):
-                stage.calc(data, result.xs[k], result.us[k])
+                if not fresh:
+                    stage.calc(data, result.xs[k], result.us[k])
                 for activation, i, side in knot.multipliers:
                     r = data.costs.r[i]
                     if (side is None or side in stage.contacts.sides) and np.all(np.isfinite(r)):

@@ -27,6 +27,7 @@ from ._boxqp import box_qp
 from ._errors import WBCError
 from ._stage import StageData, StageModel
 
+TRACE = None
 __all__ = ["Problem", "Result", "SolverSettings", "Status", "WarmStart", "shift", "solve"]
 
 
@@ -232,6 +233,9 @@ class Result:
         u_lower, u_upper: control bounds per knot, (horizon, nu).
         gap: largest gap left between the shooting nodes (multiple shooting; 0 when the
             trajectory is a rollout of its controls from ``x0``).
+        evaluated: the problem's stage data still hold the evaluation of ``(xs, us)``
+            (nothing was evaluated after it): a caller may read the knots' residuals
+            there instead of evaluating them again, until the problem is used again.
     """
 
     xs: np.ndarray
@@ -249,6 +253,7 @@ class Result:
     u_upper: np.ndarray
     state: object = dataclasses.field(repr=False)
     gap: float = 0.0
+    evaluated: bool = False
 
     @property
     def converged(self) -> bool:
@@ -362,6 +367,7 @@ def solve(
         linearized = False
 
     mu = s.reg_init
+    current = True  # the stage data hold the evaluation of (ws.xs, ws.us)
     costs = [cost]
     status = Status.MAX_ITERATIONS
     expected = np.inf
@@ -379,6 +385,7 @@ def solve(
         iterations += 1
         if need_linearization:
             p.calc_diff(ws.xs, ws.us)
+            current = True
             if gaps is not None:
                 _update_gaps(p, ws)
             need_linearization = False
@@ -406,10 +413,13 @@ def solve(
         # linearized as it is rolled out; if it is rejected, the old linearization has
         # been overwritten and is redone before the next backward pass.
         fuse = iterations < s.max_iterations or s.refresh_gains
+        current = False
         for i, alpha in enumerate(s.line_search):
             linearized = fuse and i == 0
             new_cost = _forward(p, ws, alpha, linearize=linearized, gaps=gaps)
             exp_a = -(alpha * d1 + alpha * alpha * d2)
+            if TRACE is not None:
+                TRACE.append((iterations, alpha, gaps is not None, cost, new_cost, exp_a, d1, d2, 0.0 if gaps is None else float(np.abs(gaps).max()), None, None if gaps is None else np.abs(gaps).max(axis=1)))
             if not np.isfinite(new_cost):
                 continue
             if exp_a >= 0 or gaps is None:
@@ -423,6 +433,7 @@ def solve(
             ws.xs, ws.xs_try = ws.xs_try, ws.xs
             ws.us, ws.us_try = ws.us_try, ws.us
             cost = new_cost
+            current = True
             if gaps is not None:
                 if alpha == 1.0:
                     gaps = None  # a full step is a rollout from x0: no gaps left
@@ -446,6 +457,7 @@ def solve(
     if gains_stale and s.refresh_gains:
         if need_linearization:
             p.calc_diff(ws.xs, ws.us)
+            current = True
             if gaps is not None:
                 _update_gaps(p, ws)
         dv = _backward(p, ws, mu, s, gaps)
@@ -468,6 +480,7 @@ def solve(
         u_upper=ws.hi.copy(),
         state=p.state,
         gap=0.0 if gaps is None else float(np.abs(gaps).max()),
+        evaluated=current,
     )
 
 

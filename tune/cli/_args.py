@@ -241,6 +241,10 @@ def add_mpc_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--multiple-shooting", action="store_true",
                    help="warm-start each re-solve from the previous prediction's states as "
                    "shooting nodes (FDDP; no diverged re-solves; use with --iterations 3)")
+    p.add_argument("--hold-tail", action="store_true",
+                   help="with --multiple-shooting: the knots each shift appends start from "
+                   "torques holding their node still, their next node rolled out (G1's "
+                   "1.0 m/s walk: 2.8 line-search trials per iteration become 1.2)")
     p.add_argument("--contact-constraints", default=None,
                    choices=("penalty", "augmented_lagrangian"),
                    help="how the prediction keeps its contact wrenches in the sole's CoP "
@@ -288,6 +292,7 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
             ``--contact-friction`` not positive, a bad ``--locked-gains``.
     """
     shooting = bool(getattr(args, "multiple_shooting", False))
+    hold_tail = bool(getattr(args, "hold_tail", False))
     constraints = getattr(args, "contact_constraints", None)
     fields = [flag[2:].replace("-", "_") for flag, _ in _WEIGHT_OPTIONS] + ["torsion_friction"]
     overrides = {
@@ -303,6 +308,8 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
     gains = getattr(args, "locked_gains", None)
     if gains is not None:
         gains = parse_gains(gains)
+    if hold_tail and not shooting:
+        raise TuneError("--hold-tail needs --multiple-shooting (it shapes the shooting nodes)")
     if (args.iterations is None and not shooting and constraints is None and not overrides
             and horizon is None and gains is None):
         return None
@@ -324,7 +331,7 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
     if gains is not None:
         extra["locked_kp"], extra["locked_kd"] = gains
     try:
-        return wbc.MPCSettings(multiple_shooting=shooting, **extra)
+        return wbc.MPCSettings(multiple_shooting=shooting, hold_tail=hold_tail, **extra)
     except wbc.WBCError as e:
         raise TuneError(f"bad MPC option: {e}") from None
 

@@ -2,8 +2,10 @@
 
 ``realtime_factor`` is simulated seconds per wall second on one core (run with
 ``OMP_NUM_THREADS=1``; > 1 is faster than real time), ``wall_per_sim_s`` its inverse.
-``solver_s`` is the wall time inside the iLQG solves (``MPCStats.solve_time``,
-linearization included), ``linearization_s`` its part in ``calc_diff``, ``policy_s`` the
+``solver_s`` is the wall time inside the iLQG re-solves of the loop (``MPCStats.solve_time``
+less the first solves at the controller's reset, ``first_solve_s``, which come before the
+episode's clock starts; linearization included), ``ms_per_solve`` its mean per re-solve,
+``linearization_s`` its part in ``calc_diff``, ``policy_s`` the
 Riccati feedback evaluations between solves, ``sim_s`` the wall time inside
 ``Backend.step`` (the simulator alone, pushes included; `sim.Episode.sim_wall_s`), and
 ``other_s`` the rest of the loop (state and contact read-out, CoM, logging, torque
@@ -35,14 +37,22 @@ from ._args import (
     mpc_settings_from_args,
     parse_robot,
     parse_simulator,
+    robot_argument,
     weights_from_args,
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="g1", help=ROBOT_HELP + " (default: g1)")
-    parser.add_argument("--sim", default="pybullet",
-                        help="simulator: pybullet or mujoco (default: pybullet)")
+    parser.add_argument("--scenario", default=None, metavar="SCENARIO",
+                        help="walk this preset (or scenario TOML file) instead: its robot, "
+                        "gait, MPC, start weights, pushes and friction, e.g. s1-nominal "
+                        "(the paper's 1.0 m/s walk on the presets' MPC); only --robot, "
+                        "--sim, --duration and --repeat go with it")
+    parser.add_argument("--robot", default=None,
+                        help=ROBOT_HELP + " (default: g1, or the scenario's)")
+    parser.add_argument("--sim", default=None,
+                        help="simulator: pybullet or mujoco (default: pybullet, or the "
+                        "scenario's)")
     parser.add_argument("--velocity", type=float, default=DEFAULT_VELOCITY,
                         help=f"v_des of the walk [m/s] (default: {DEFAULT_VELOCITY:g}; "
                         "0 = step in place)")
@@ -58,6 +68,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ramp the reference velocity over S seconds (default 0)")
     add_cadence_arguments(parser)
     add_mpc_arguments(parser)
+    # What each option is when not given: ``--scenario`` refuses the others.
+    parser.set_defaults(option_defaults=vars(parser.parse_args([])))
 
 
 def _check(args: argparse.Namespace) -> tuple[Any, Simulator]:
@@ -65,21 +77,55 @@ def _check(args: argparse.Namespace) -> tuple[Any, Simulator]:
         raise TuneError(f"--duration must be > 0 s, got {args.duration:g}")
     if args.repeat < 1:
         raise TuneError(f"--repeat must be >= 1, got {args.repeat}")
-    simulator = parse_simulator(args.sim)
-    return parse_robot(args.robot), simulator
+    simulator = parse_simulator(args.sim or "pybullet")
+    return parse_robot(args.robot or "g1"), simulator
+
+
+#: The options ``--scenario`` leaves to the command line.
+_WITH_SCENARIO = {"scenario", "robot", "sim", "duration", "repeat", "json", "func", "command",
+                  "bench", "verbose", "option_defaults"}
+
+
+def _scenario_walk(args: argparse.Namespace, defaults: dict[str, Any]) -> dict[str, Any]:
+    """The walk of ``--scenario``: robot, gait, weights, MPC, pushes and friction."""
+    from .._presets import load_scenario, with_robot
+
+    given = sorted(k for k, v in vars(args).items()
+                   if k not in _WITH_SCENARIO and v != defaults.get(k))
+    if given:
+        flag = "--" + given[0].replace("_", "-")
+        raise TuneError(f"{flag} does not go with --scenario (the scenario sets it); only "
+                        "--robot, --sim, --duration and --repeat do")
+    scenario = load_scenario(args.scenario)
+    if args.robot is not None:
+        scenario = with_robot(scenario, robot_argument(args.robot))
+    return {
+        "robot": parse_robot(scenario.robot),
+        "gait": scenario.gait,
+        "weights": scenario.weights.to_planner(scenario.weights.start_point()),
+        "simulator": parse_simulator(args.sim) if args.sim else scenario.backend,
+        "settings": scenario.controller_settings,
+        "pushes": scenario.pushes,
+        "friction": scenario.friction,
+        "mu_max": scenario.mu_max,
+    }
 
 
 def run(args: argparse.Namespace) -> dict:
     """The walk of the paper (step in place, walk at --velocity, step in place) under the
-    default `wbc.MPCSettings` (or ``--iterations``), without pushes, on ground of friction 1."""
-    robot, simulator = _check(args)
-    args.t_start = args.t_stop = None
-    gait = gait_from_args(args)
-    settings = mpc_settings_from_args(args)
-    runs = [
-        _timed_walk(robot, gait, weights_from_args(args), args, simulator, settings)
-        for _ in range(args.repeat)
-    ]
+    default `wbc.MPCSettings` (or ``--iterations``), without pushes, on ground of friction 1;
+    or ``--scenario``'s walk."""
+    if args.scenario is not None:
+        walk = _scenario_walk(args, getattr(args, "option_defaults", {}))
+        _check(args)
+        robot, simulator = walk["robot"], walk["simulator"]
+    else:
+        robot, simulator = _check(args)
+        args.t_start = args.t_stop = None
+        walk = {"robot": robot, "gait": gait_from_args(args), "weights": weights_from_args(args),
+                "simulator": simulator, "settings": mpc_settings_from_args(args),
+                "pushes": (), "friction": 1.0, "mu_max": args.mu_max}
+    runs = [_timed_walk(walk, args) for _ in range(args.repeat)]
     r, out = runs[0]
     for key in _MEDIAN_KEYS:
         out[key] = statistics.median(o[key] for _, o in runs)
@@ -96,7 +142,8 @@ def run(args: argparse.Namespace) -> dict:
     # Keep the MPC settings that shape the cost of a solve next to the figures.
     s = r.controller.settings
     out["mpc"] = {k: getattr(s, k) for k in ("horizon", "knot_dt", "replan_period", "iterations",
-                                             "multiple_shooting", "contact_constraints")}
+                                             "multiple_shooting", "hold_tail",
+                                             "contact_constraints")}
     out["mpc"]["joint_limits"] = r.controller.weights.joint_limits
     return out
 
@@ -118,19 +165,26 @@ _DEPRECATED = {
 }
 
 
-def _timed_walk(robot, gait, weights, args, simulator, settings) -> tuple[Any, dict]:
+def _timed_walk(walk: dict[str, Any], args: argparse.Namespace) -> tuple[Any, dict]:
     from .._walk import run_walk
 
-    r = run_walk(robot, gait, weights, duration=args.duration, backend=simulator,
-                 mu_max=args.mu_max, controller_settings=settings)
+    robot, simulator = walk["robot"], walk["simulator"]
+    r = run_walk(robot, walk["gait"], walk["weights"], duration=args.duration,
+                 backend=simulator, mu_max=walk["mu_max"], pushes=walk["pushes"],
+                 friction=walk["friction"], controller_settings=walk["settings"])
     ep, stats = r.episode, r.stats
     simulated = ep.duration
     wall = ep.wall_s
+    # The first solve (at the controller's reset) comes before the episode's clock starts.
+    solver = stats.solve_time - stats.reset_time
+    linearization = stats.linearization_time - stats.reset_linearization_time
+    resolves = stats.solves - stats.reset_solves
     per = (lambda x: x / simulated) if simulated > 0 else (lambda x: math.nan)
     return r, {
         "robot": robot.name,
         "sim": simulator.value,
-        "velocity": args.velocity,
+        "scenario": args.scenario,
+        "velocity": walk["gait"].velocity,
         "duration_requested": args.duration,
         "fell": bool(ep.fell),
         "fall_time": None if not ep.fell else float(ep.fall_time),
@@ -138,13 +192,14 @@ def _timed_walk(robot, gait, weights, args, simulator, settings) -> tuple[Any, d
         "wall_s": wall,
         "realtime_factor": simulated / wall if wall > 0 else math.nan,
         "wall_per_sim_s": per(wall),
-        "solver_s": stats.solve_time,
-        "linearization_s": stats.linearization_time,
+        "solver_s": solver,
+        "linearization_s": linearization,
+        "first_solve_s": stats.reset_time,
         "policy_s": stats.policy_time,
         "sim_s": ep.sim_wall_s,
-        "other_s": wall - stats.solve_time - stats.policy_time - ep.sim_wall_s,
-        "solver_per_sim_s": per(stats.solve_time),
-        "linearization_per_sim_s": per(stats.linearization_time),
+        "other_s": wall - solver - stats.policy_time - ep.sim_wall_s,
+        "solver_per_sim_s": per(solver),
+        "linearization_per_sim_s": per(linearization),
         "sim_per_sim_s": per(ep.sim_wall_s),
         "solves": stats.solves,
         "iterations": stats.iterations,
@@ -152,7 +207,7 @@ def _timed_walk(robot, gait, weights, args, simulator, settings) -> tuple[Any, d
         "longest_failure_run": stats.longest_failure_run,
         "stranded": stats.stranded,
         "late_touchdowns": stats.late_touchdowns,
-        "ms_per_solve": 1e3 * stats.solve_time / stats.solves if stats.solves else math.nan,
+        "ms_per_solve": 1e3 * solver / resolves if resolves else math.nan,
         "knots": r.controller.settings.knots,
     }
 

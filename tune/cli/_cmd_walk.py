@@ -103,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
         forward_velocity=_forward_velocity(episode),
         mpc={"iterations_per_solve": mpc.settings.iterations,
              "multiple_shooting": mpc.settings.multiple_shooting,
+             "hold_tail": mpc.settings.hold_tail,
              "contact_constraints": mpc.settings.contact_constraints,
              "joint_limits": mpc.weights.joint_limits,
              "angular_momentum": mpc.weights.angular_momentum,
