@@ -27,7 +27,6 @@ from ._boxqp import box_qp
 from ._errors import WBCError
 from ._stage import StageData, StageModel
 
-TRACE = None
 __all__ = ["Problem", "Result", "SolverSettings", "Status", "WarmStart", "shift", "solve"]
 
 
@@ -418,8 +417,6 @@ def solve(
             linearized = fuse and i == 0
             new_cost = _forward(p, ws, alpha, linearize=linearized, gaps=gaps)
             exp_a = -(alpha * d1 + alpha * alpha * d2)
-            if TRACE is not None:
-                TRACE.append((iterations, alpha, gaps is not None, cost, new_cost, exp_a, d1, d2, 0.0 if gaps is None else float(np.abs(gaps).max()), None, None if gaps is None else np.abs(gaps).max(axis=1)))
             if not np.isfinite(new_cost):
                 continue
             if exp_a >= 0 or gaps is None:
