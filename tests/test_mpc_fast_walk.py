@@ -152,9 +152,9 @@ def test_on_the_papers_slippery_floor_gamma_30_walks_where_gamma_0_falls():
     """S1(c) at the paper's speed, through the ``s1-slip`` preset: μ = 0.15 with the
     planner at μ_max = 0.4, the MPC's friction pyramid and yaw-torque rows at the floor's
     μ. β = 70, γ = 0 plans a walk that needs more friction than the floor has and falls
-    as the walk begins (measured 3.00 s; 2.81 s with the five-iteration MPC); γ = 30 asks
-    less and walks the 10 s, as in the paper (measured: J 0.858; with the five-iteration
-    MPC without noise and in 3 of 3 noise draws, at 0.651 m/s).
+    stepping in place before the walk (measured 1.89 s; 2.81 s with the five-iteration
+    MPC); γ = 30 asks less and walks the 10 s, as in the paper (measured: J 0.857; with
+    the five-iteration MPC without noise and in 3 of 3 noise draws, at 0.651 m/s).
     Before the roll weight of the angular momentum (docs/DESIGN.md, "Issue 14, eighth
     session") γ = 30 fell in every draw, at 4.52-7.35 s."""
     import tune
