@@ -35,11 +35,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.repeat < 1:
         parser.error(f"--repeat must be >= 1, got {args.repeat}")
 
+    import robots
     from tune._presets import load_scenario
     from tune._scenario import Simulator
     from tune.cli import _bench_mpc
-
-    import robots
 
     scenario = load_scenario("s1-nominal")
     current = scenario.controller_settings
