@@ -86,3 +86,27 @@ def test_refreshed_gains_belong_to_the_returned_trajectory(ref, iterations):
     )
     assert afresh.costs[0] == pytest.approx(res.cost, rel=1e-12)
     np.testing.assert_allclose(res.K, afresh.K, rtol=1e-9, atol=1e-9 * np.abs(res.K).max())
+
+
+@pytest.mark.parametrize("iterations", [1, 3])
+def test_an_evaluated_result_leaves_its_own_evaluation_in_the_stage_data(ref, iterations):
+    # `Result.evaluated`: the problem's stage data hold the evaluation of the returned
+    # (xs, us) (the MPC's multiplier step reads its residuals there). A multiple-shooting
+    # re-solve from a shifted warm start, as in the MPC; each knot evaluated again from
+    # scratch gives the same cost.
+    p = ref.problem
+    res = wbc.solve(p, ref.xs_init, ref.us_init, wbc.SolverSettings(max_iterations=50))
+    p.set_x0(res.xs[1] + 1e-3)
+    warm = wbc.shift(res)
+    settings = wbc.SolverSettings(max_iterations=iterations, multiple_shooting=True,
+                                  refresh_gains=False)
+    again = wbc.solve(p, warm, settings=settings)
+    assert again.evaluated
+    for k, (stage, data) in enumerate(zip(p.running, p.datas, strict=True)):
+        fresh = stage.create_data()
+        stage.calc(fresh, again.xs[k], again.us[k])
+        assert data.cost == pytest.approx(fresh.cost, rel=1e-12, abs=1e-15), k
+        np.testing.assert_allclose(data.xnext, fresh.xnext, rtol=0, atol=1e-12)
+    fresh = p.terminal.create_data()
+    p.terminal.calc(fresh, again.xs[-1], None)
+    assert p.terminal_data.cost == pytest.approx(fresh.cost, rel=1e-12, abs=1e-15)

@@ -366,7 +366,8 @@ def solve(
         linearized = False
 
     mu = s.reg_init
-    current = True  # the stage data hold the evaluation of (ws.xs, ws.us)
+    # The stage data hold the evaluation of (ws.xs, ws.us) (a diverged one stopped early).
+    current = bool(np.isfinite(cost))
     costs = [cost]
     status = Status.MAX_ITERATIONS
     expected = np.inf

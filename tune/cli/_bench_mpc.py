@@ -45,9 +45,9 @@ from ._args import (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=None, metavar="SCENARIO",
                         help="walk this preset (or scenario TOML file) instead: its robot, "
-                        "gait, MPC, start weights, pushes and friction, e.g. s1-nominal "
-                        "(the paper's 1.0 m/s walk on the presets' MPC); only --robot, "
-                        "--sim, --duration and --repeat go with it")
+                        "gait, MPC, start weights, fixed pushes and friction (no random "
+                        "draws), e.g. s1-nominal (the paper's 1.0 m/s walk on the presets' "
+                        "MPC); only --robot, --sim, --duration and --repeat go with it")
     parser.add_argument("--robot", default=None,
                         help=ROBOT_HELP + " (default: g1, or the scenario's)")
     parser.add_argument("--sim", default=None,
