@@ -110,3 +110,16 @@ def test_an_evaluated_result_leaves_its_own_evaluation_in_the_stage_data(ref, it
     fresh = p.terminal.create_data()
     p.terminal.calc(fresh, again.xs[-1], None)
     assert p.terminal_data.cost == pytest.approx(fresh.cost, rel=1e-12, abs=1e-15)
+
+
+def test_a_result_whose_last_trial_was_rejected_is_not_evaluated(ref):
+    # The stage data then hold the rejected trial: the flag must say so.
+    p = ref.problem
+    res = wbc.solve(p, ref.xs_init, ref.us_init, wbc.SolverSettings(max_iterations=50))
+    p.set_x0(res.xs[1] + 1e-3)
+    settings = wbc.SolverSettings(max_iterations=1, line_search=(1.0,), accept_ratio=1e9,
+                                  refresh_gains=False)
+    rejected = wbc.solve(p, wbc.shift(res), settings=settings)
+    assert rejected.iterations == 1 and len(rejected.costs) == 2
+    assert rejected.costs[-1] == rejected.costs[0]  # no step was taken
+    assert not rejected.evaluated
