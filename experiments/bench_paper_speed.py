@@ -35,7 +35,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.repeat < 1:
         parser.error(f"--repeat must be >= 1, got {args.repeat}")
 
-    import robots
     from tune._presets import load_scenario
     from tune._scenario import Simulator
     from tune.cli import _bench_mpc
@@ -43,12 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     scenario = load_scenario("s1-nominal")
     current = scenario.controller_settings
     settings = {"current": current, "previous": dataclasses.replace(current, **PREVIOUS)}
-    walk = {
-        "robot": robots.load(scenario.robot), "gait": scenario.gait,
-        "weights": scenario.weights.to_planner(scenario.weights.start_point()),
-        "simulator": Simulator(args.sim), "pushes": (), "friction": 1.0,
-        "mu_max": scenario.mu_max,
-    }
+    walk = _bench_mpc.walk_of(scenario, Simulator(args.sim))
     bench_args = argparse.Namespace(duration=scenario.duration, scenario="s1-nominal")
     runs: dict[str, list[dict]] = {name: [] for name in settings}
     for i in range(args.repeat):

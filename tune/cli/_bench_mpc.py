@@ -72,13 +72,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(option_defaults=vars(parser.parse_args([])))
 
 
-def _check(args: argparse.Namespace) -> tuple[Any, Simulator]:
+def _check_timing(args: argparse.Namespace) -> None:
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise TuneError(f"--duration must be > 0 s, got {args.duration:g}")
     if args.repeat < 1:
         raise TuneError(f"--repeat must be >= 1, got {args.repeat}")
-    simulator = parse_simulator(args.sim or "pybullet")
-    return parse_robot(args.robot or "g1"), simulator
 
 
 #: The options ``--scenario`` leaves to the command line.
@@ -99,11 +97,17 @@ def _scenario_walk(args: argparse.Namespace, defaults: dict[str, Any]) -> dict[s
     scenario = load_scenario(args.scenario)
     if args.robot is not None:
         scenario = with_robot(scenario, robot_argument(args.robot))
+    return walk_of(scenario, parse_simulator(args.sim) if args.sim else None)
+
+
+def walk_of(scenario: Any, simulator: Simulator | None = None) -> dict[str, Any]:
+    """What `_timed_walk` walks for a scenario: its robot, gait, start weights, MPC, fixed
+    pushes and friction, on ``simulator`` (None: the scenario's)."""
     return {
         "robot": parse_robot(scenario.robot),
         "gait": scenario.gait,
         "weights": scenario.weights.to_planner(scenario.weights.start_point()),
-        "simulator": parse_simulator(args.sim) if args.sim else scenario.backend,
+        "simulator": simulator or scenario.backend,
         "settings": scenario.controller_settings,
         "pushes": scenario.pushes,
         "friction": scenario.friction,
@@ -115,12 +119,12 @@ def run(args: argparse.Namespace) -> dict:
     """The walk of the paper (step in place, walk at --velocity, step in place) under the
     default `wbc.MPCSettings` (or ``--iterations``), without pushes, on ground of friction 1;
     or ``--scenario``'s walk."""
+    _check_timing(args)
     if args.scenario is not None:
         walk = _scenario_walk(args, getattr(args, "option_defaults", {}))
-        _check(args)
         robot, simulator = walk["robot"], walk["simulator"]
     else:
-        robot, simulator = _check(args)
+        robot, simulator = parse_robot(args.robot or "g1"), parse_simulator(args.sim or "pybullet")
         args.t_start = args.t_stop = None
         walk = {"robot": robot, "gait": gait_from_args(args), "weights": weights_from_args(args),
                 "simulator": simulator, "settings": mpc_settings_from_args(args),
