@@ -10,9 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
-import planner
 import tune
-import wbc
 from tune import TuneError
 from tune._bo import BayesianOptimizer, SafeBayesianOptimizer
 from tune._disturbance import DisturbanceSpec, episode_seed
@@ -157,9 +155,10 @@ def test_fixed_presets_are_unchanged():
     r = tune.PRESETS["s2-random"]
     h = tune.PRESETS["s2-random-heldout"]
     assert r.random == h.random and r.seed != h.seed and r.episodes == h.episodes == 8
-    # The distributions walk the former presets' 0.5 m/s walk (default cadence and MPC).
-    assert r.gait == planner.Gait(velocity=0.5, duration=10.0, t_start_walk=2.0, t_stop_walk=8.0)
-    assert r.robot == "g1" and r.controller_settings == wbc.MPCSettings()
+    # The distributions walk the paper's 1.0 m/s walk on G1's paper-speed setup.
+    s2 = tune.PRESETS["s2-push"]
+    assert r.gait == s2.gait and r.robot == s2.robot
+    assert r.controller_settings == s2.controller_settings
     assert r.random.pushes.force == (20.0, 75.0) and r.random.pushes.direction is None
     assert r.random.pushes.start == (3.0, 7.0) and r.random.friction == (0.1, 0.8)
 

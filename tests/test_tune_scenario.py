@@ -77,16 +77,14 @@ def test_every_preset_makes_a_planner_gait_and_weights(name):
     # Process pools and Dask pickle the scenario (its MPC settings' weight overrides too).
     assert pickle.loads(pickle.dumps(s)) == s
     gait = s.make_gait()
-    # The paper's 1.0 m/s on G1's paper-speed setup; the disturbance distributions at 0.5.
-    speed = 0.5 if name.startswith("s2-random") else 1.0
-    assert gait.velocity == speed and gait.duration >= s.duration
-    if speed == 1.0:
-        setup = tune.paper_speed("g1")
-        assert s.robot == setup.robot and gait.step_duration == 0.35
-        cs = s.controller_settings
-        assert (cs.horizon, cs.hold_tail, cs.locked_kp) == (0.6, True, 500)
-        # (A preset tuning the iterations leaves them to each point.)
-        assert cs.iterations == (1 if "mpc.iterations" in s.weights.tuned else 2)
+    # The paper's 1.0 m/s on G1's paper-speed setup, the disturbance distributions too.
+    assert gait.velocity == 1.0 and gait.duration >= s.duration
+    setup = tune.paper_speed("g1")
+    assert s.robot == setup.robot and gait.step_duration == 0.35
+    cs = s.controller_settings
+    assert (cs.horizon, cs.hold_tail, cs.locked_kp) == (0.6, True, 500)
+    # (A preset tuning the iterations leaves them to each point.)
+    assert cs.iterations == (1 if "mpc.iterations" in s.weights.tuned else 2)
     w = s.weights.to_planner(s.weights.start_point())
     assert w.alpha[0] >= 1.0
 
@@ -335,7 +333,8 @@ def test_controller_settings_are_the_mpcs_own_type_and_write_back_what_was_set(t
     # The presets write the paper-speed MPC's table; the defaults an empty one; the PD
     # controller holds none.
     assert tune.PRESETS["s2-nominal"].to_dict()["controller_settings"] == tune.G1_PAPER_SPEED_MPC
-    assert tune.PRESETS["s2-random"].to_dict()["controller_settings"] == {}
+    assert tune.PRESETS["s2-random"].to_dict()["controller_settings"] == tune.G1_PAPER_SPEED_MPC
+    assert tune.Scenario(name="d", duration=1.0).to_dict()["controller_settings"] == {}
     assert tune.Scenario(name="pd", duration=1.0, controller="pd").controller_settings is None
     # A Python caller may give the type itself.
     given = wbc.MPCSettings(iterations=2)

@@ -45,15 +45,6 @@ PAPER_GAIT: dict[str, float] = {
     "duration": 10.0,
     "velocity_ramp": 1.0,
 }
-#: The presets' walk before the MPC reached 1.0 m/s, kept for the disturbance
-#: distributions (``s2-random``: K = 8 episodes per evaluation at about a tenth of the
-#: paper-speed controller's wall time): 0.5 m/s, the default cadence and MPC, G1.
-HALF_SPEED_GAIT: dict[str, float] = {
-    "velocity": 0.5,
-    "t_start_walk": 2.0,
-    "t_stop_walk": 8.0,
-    "duration": 10.0,
-}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -201,6 +192,9 @@ S2_PUSHES = (
 #: Scenario 2 as a distribution (issue 16): two pushes of 20-75 N in any horizontal
 #: direction, each starting anywhere in 3-7 s, 0.2 s long, on a ground of friction
 #: 0.1-0.8 (the planner assumes 0.4); K = 8 episodes per evaluation, CVaR of the worst 20 %.
+#: On G1's paper-speed setup (1.0 m/s, its MPC) since issue 16's second part: at β = 70,
+#: γ = 30 it walks 5 of 16 held-out draws there, the former 0.5 m/s walk on the default
+#: MPC 1 of 16 (0.5 m/s on the paper-speed MPC: 6 of 16; docs/DESIGN.md).
 S2_RANDOM = DisturbanceSpec(
     pushes=PushDistribution(
         count=(2, 2), force=(20.0, 75.0), direction=None, start=(3.0, 7.0), duration=(0.2, 0.2)
@@ -346,15 +340,12 @@ def _build() -> dict[str, Scenario]:
         ("s2-random-heldout", HELDOUT_SEED, "held-out draws (seed 1) of"),
     ):
         presets.append(
-            Scenario(
-                name=name,
-                description=f"scenario 2 as a distribution: {text} two pushes 20-75 N, "
+            _scenario(
+                name,
+                f"scenario 2 as a distribution: {text} two pushes 20-75 N, "
                 "any direction, start 3-7 s, 0.2 s; friction 0.1-0.8 (planner at 0.4); "
-                f"{S2_RANDOM_EPISODES} episodes per evaluation, objective cvar:0.2; "
-                "G1 at 0.5 m/s (default MPC)",
-                gait=dict(HALF_SPEED_GAIT),
-                duration=_DURATION,
-                weights=_two(),
+                f"{S2_RANDOM_EPISODES} episodes per evaluation, objective cvar:0.2",
+                _two(),
                 random=S2_RANDOM,
                 episodes=S2_RANDOM_EPISODES,
                 objective=ObjectiveSpec(aggregate="cvar:0.2"),
