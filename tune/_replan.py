@@ -83,6 +83,9 @@ class Replanning:
         out["max_foothold_change"] = float(
             np.abs(self.receding.plan.footholds_xy - self._offline).max()
         )
+        # The settings the walk re-planned with. [s], [m]
+        s = self.receding.settings
+        out.update(period=s.period, swing_freeze=s.swing_freeze, dcm_deadband=s.dcm_deadband)
         return out
 
 

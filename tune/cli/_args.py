@@ -337,26 +337,43 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
 
 
 def replan_settings_from_args(args: argparse.Namespace) -> Any:
-    """`planner.RecedingSettings` from ``--replan`` / ``--replan-period`` (None: no re-plan).
+    """`planner.RecedingSettings` from ``--replan``, ``--replan-period``,
+    ``--replan-deadband`` and ``--replan-swing-freeze`` (None: no re-plan).
 
     Raises:
-        TuneError: ``--replan-period`` without ``--replan``, or not > 0.
+        TuneError: one of the ``--replan-*`` options without ``--replan``, a period not
+            > 0, a dead band or freeze time < 0.
     """
-    period = getattr(args, "replan_period", None)
+    given = {
+        "--replan-period": getattr(args, "replan_period", None),
+        "--replan-deadband": getattr(args, "replan_deadband", None),
+        "--replan-swing-freeze": getattr(args, "replan_swing_freeze", None),
+    }
     if not getattr(args, "replan", False):
-        if period is not None:
-            raise TuneError("--replan-period needs --replan")
+        for flag, value in given.items():
+            if value is not None:
+                raise TuneError(f"{flag} needs --replan")
         return None
     import planner
 
-    if period is None:
-        return planner.RecedingSettings()
-    if not (math.isfinite(period) and period > 0):
-        raise TuneError(
-            f"bad --replan-period {period:g}: must be > 0 s, a multiple of the planner knot "
-            "(e.g. 0.1 or 0.5)"
-        )
-    return planner.RecedingSettings(period=period)
+    period = given["--replan-period"]
+    fields: dict[str, float] = {}
+    if period is not None:
+        if not (math.isfinite(period) and period > 0):
+            raise TuneError(
+                f"bad --replan-period {period:g}: must be > 0 s, a multiple of the planner "
+                "knot (e.g. 0.1 or 0.5)"
+            )
+        fields["period"] = period
+    for flag, field, unit in (("--replan-deadband", "dcm_deadband", "m"),
+                              ("--replan-swing-freeze", "swing_freeze", "s")):
+        value = given[flag]
+        if value is None:
+            continue
+        if not (math.isfinite(value) and value >= 0):
+            raise TuneError(f"bad {flag} {value:g}: must be >= 0 {unit}")
+        fields[field] = value
+    return planner.RecedingSettings(**fields)
 
 
 def positive_int(text: str) -> int:
@@ -413,6 +430,13 @@ def add_walk_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--replan-period", type=float, default=None, metavar="S",
                    help="with --replan: seconds between re-plans, a multiple of the planner "
                    "knot 0.1 s (default 0.1: every knot; 0.5: every step)")
+    p.add_argument("--replan-deadband", type=float, default=None, metavar="M",
+                   help="with --replan: the measured DCM error per axis the re-plan leaves to "
+                   "the MPC [m] (default 0.02; G1 at 1.0 m/s holds twice the lateral push "
+                   "with 0.005, --replan-period 0.05 and --replan-swing-freeze 0)")
+    p.add_argument("--replan-swing-freeze", type=float, default=None, metavar="S",
+                   help="with --replan: a swing landing within S seconds keeps its foothold "
+                   "(default 0.1)")
 
 
 class WalkSetup(NamedTuple):
