@@ -429,7 +429,8 @@ def add_walk_arguments(p: argparse.ArgumentParser) -> None:
                    "planner.RecedingSettings); default: plan once, as the paper")
     p.add_argument("--replan-period", type=float, default=None, metavar="S",
                    help="with --replan: seconds between re-plans, a multiple of the planner "
-                   "knot 0.1 s (default 0.1: every knot; 0.5: every step)")
+                   "knot (0.1 s; 0.05 s on the 1.0 m/s walk's 0.35 + 0.05 s cadence); "
+                   "default 0.1")
     p.add_argument("--replan-deadband", type=float, default=None, metavar="M",
                    help="with --replan: the measured DCM error per axis the re-plan leaves to "
                    "the MPC [m] (default 0.02; G1 at 1.0 m/s holds twice the lateral push "
