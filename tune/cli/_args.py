@@ -336,19 +336,25 @@ def mpc_settings_from_args(args: argparse.Namespace) -> Any:
         raise TuneError(f"bad MPC option: {e}") from None
 
 
+#: The ``--replan-*`` options: (flag, `planner.RecedingSettings` field, strictly positive,
+#: what a valid value is).
+_REPLAN_OPTIONS = (
+    ("--replan-period", "period", True, "> 0 s, a multiple of the planner knot (e.g. 0.1 or 0.5)"),
+    ("--replan-deadband", "dcm_deadband", False, ">= 0 m"),
+    ("--replan-swing-freeze", "swing_freeze", False, ">= 0 s"),
+)
+
+
 def replan_settings_from_args(args: argparse.Namespace) -> Any:
-    """`planner.RecedingSettings` from ``--replan``, ``--replan-period``,
-    ``--replan-deadband`` and ``--replan-swing-freeze`` (None: no re-plan).
+    """`planner.RecedingSettings` from ``--replan`` and the ``--replan-*`` options (None:
+    no re-plan).
 
     Raises:
-        TuneError: one of the ``--replan-*`` options without ``--replan``, a period not
-            > 0, a dead band or freeze time < 0.
+        TuneError: a ``--replan-*`` option without ``--replan``, a period not > 0, a dead
+            band or freeze time < 0.
     """
-    given = {
-        "--replan-period": getattr(args, "replan_period", None),
-        "--replan-deadband": getattr(args, "replan_deadband", None),
-        "--replan-swing-freeze": getattr(args, "replan_swing_freeze", None),
-    }
+    given = {flag: getattr(args, flag[2:].replace("-", "_"), None)
+             for flag, *_ in _REPLAN_OPTIONS}
     if not getattr(args, "replan", False):
         for flag, value in given.items():
             if value is not None:
@@ -356,22 +362,13 @@ def replan_settings_from_args(args: argparse.Namespace) -> Any:
         return None
     import planner
 
-    period = given["--replan-period"]
     fields: dict[str, float] = {}
-    if period is not None:
-        if not (math.isfinite(period) and period > 0):
-            raise TuneError(
-                f"bad --replan-period {period:g}: must be > 0 s, a multiple of the planner "
-                "knot (e.g. 0.1 or 0.5)"
-            )
-        fields["period"] = period
-    for flag, field, unit in (("--replan-deadband", "dcm_deadband", "m"),
-                              ("--replan-swing-freeze", "swing_freeze", "s")):
+    for flag, field, strict, valid in _REPLAN_OPTIONS:
         value = given[flag]
         if value is None:
             continue
-        if not (math.isfinite(value) and value >= 0):
-            raise TuneError(f"bad {flag} {value:g}: must be >= 0 {unit}")
+        if not (math.isfinite(value) and (value > 0 if strict else value >= 0)):
+            raise TuneError(f"bad {flag} {value:g}: must be {valid}")
         fields[field] = value
     return planner.RecedingSettings(**fields)
 
@@ -433,8 +430,9 @@ def add_walk_arguments(p: argparse.ArgumentParser) -> None:
                    "default 0.1")
     p.add_argument("--replan-deadband", type=float, default=None, metavar="M",
                    help="with --replan: the measured DCM error per axis the re-plan leaves to "
-                   "the MPC [m] (default 0.02; G1 at 1.0 m/s holds twice the lateral push "
-                   "with 0.005, --replan-period 0.05 and --replan-swing-freeze 0)")
+                   "the MPC [m] (default 0.02; with 0.005, --replan-period 0.05 and "
+                   "--replan-swing-freeze 0 G1 at 1.0 m/s walks 11 of 12 sideways pushes "
+                   "of 20-25 N, 2 of 12 without)")
     p.add_argument("--replan-swing-freeze", type=float, default=None, metavar="S",
                    help="with --replan: a swing landing within S seconds keeps its foothold "
                    "(default 0.1)")
